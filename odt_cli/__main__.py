@@ -1,0 +1,5 @@
+"""``python -m odt_cli`` runs the ``odt`` command."""
+
+from .cli import run
+
+run()

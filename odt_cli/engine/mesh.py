@@ -1,0 +1,296 @@
+"""The one mesh type of the engine: :class:`TetMesh`.
+
+A :class:`TetMesh` is validated and normalised once, by :meth:`TetMesh.from_arrays`,
+then frozen: the engine returns new meshes (``with_*``) instead of mutating.  Derived
+topology (neighbours, vertex stars, constrained faces, free vertices) is computed on
+first use and cached on the instance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ..errors import InvalidMeshError
+from . import topology
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class CellBlock:
+    """Cells other than tetrahedra (triangles, lines, ...), carried unchanged.
+
+    The vertex set of a mesh never changes, so their connectivity stays valid.
+    """
+
+    cell_type: str
+    data: npt.NDArray[Any]
+    cell_data: Mapping[str, npt.NDArray[Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)  # eq=False: `==` on arrays is ambiguous
+class TetMesh:
+    """A tetrahedral mesh with the faces that must never change.
+
+    Attributes
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+        Positively oriented: ``det(p1 - p0, p2 - p0, p3 - p0) >= 0``.
+    regions : (m,) int64
+        Region (material) id of each tet; faces between different ids are kept.
+    cell_data : mapping of str to (m, ...) arrays
+        Per-tet arrays carried by name (region tags among them).
+    embedded_faces : (k, 3) int64
+        Triangles listed in the input that must stay faces of the mesh.
+    extra_cells : tuple of CellBlock
+        Non-tet cells of the input, written back unchanged.
+    point_data : mapping of str to (n, ...) arrays
+    n_reoriented : int
+        How many tets of the input were stored with negative orientation.
+    """
+
+    points: FloatArray
+    tets: IndexArray
+    regions: IndexArray
+    cell_data: Mapping[str, npt.NDArray[Any]] = field(default_factory=dict)
+    embedded_faces: IndexArray = field(
+        default_factory=lambda: np.zeros((0, 3), dtype=np.int64)
+    )
+    extra_cells: tuple[CellBlock, ...] = ()
+    point_data: Mapping[str, npt.NDArray[Any]] = field(default_factory=dict)
+    n_reoriented: int = 0
+
+    def __post_init__(self) -> None:
+        n, m = len(self.points), len(self.tets)
+        if self.points.ndim != 2 or self.points.shape[1] != 3:
+            raise InvalidMeshError(
+                f"points must have shape (n, 3), got {self.points.shape}"
+            )
+        if self.tets.ndim != 2 or self.tets.shape[1] != 4:
+            raise InvalidMeshError(
+                f"tets must have shape (m, 4), got {self.tets.shape}"
+            )
+        if m == 0:
+            raise InvalidMeshError("the mesh has no tetrahedra")
+        lo, hi = int(self.tets.min()), int(self.tets.max())
+        if lo < 0 or hi >= n:
+            raise InvalidMeshError(
+                f"tets use point indices {lo}..{hi}, but there are {n} points"
+            )
+        if self.regions.shape != (m,):
+            raise InvalidMeshError(
+                f"regions must have shape ({m},), got {self.regions.shape}"
+            )
+        for name, values in self.cell_data.items():
+            if len(values) != m:
+                raise InvalidMeshError(
+                    f"cell data {name!r} has {len(values)} values for {m} tets"
+                )
+        for array in (self.points, self.tets, self.regions, self.embedded_faces):
+            array.flags.writeable = False
+
+    @classmethod
+    def from_arrays(
+        cls,
+        points: npt.ArrayLike,
+        tets: npt.ArrayLike,
+        *,
+        regions: npt.ArrayLike | None = None,
+        cell_data: Mapping[str, npt.ArrayLike] | None = None,
+        embedded_faces: npt.ArrayLike | None = None,
+        extra_cells: tuple[CellBlock, ...] = (),
+        point_data: Mapping[str, npt.ArrayLike] | None = None,
+    ) -> TetMesh:
+        """Copy, cast, validate and orient the arrays of a mesh.
+
+        Tets stored with negative orientation are re-oriented by swapping two
+        vertices; how many were is kept in ``n_reoriented``.
+
+        Raises
+        ------
+        InvalidMeshError
+            On wrong shapes, non-finite coordinates, indices out of range, a tet
+            that repeats a vertex, duplicate tets or a face shared by more than
+            two tets.
+        """
+        pts = np.array(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InvalidMeshError(
+                f"points must be 3-D, shape (n, 3); got shape {pts.shape}"
+            )
+        bad = ~np.isfinite(pts).all(axis=1)
+        if bad.any():
+            raise InvalidMeshError(
+                f"{int(bad.sum())} points have NaN or infinite coordinates "
+                f"(first: point {int(np.argmax(bad))})"
+            )
+        tet_arr = np.asarray(tets)
+        if tet_arr.ndim != 2 or tet_arr.shape[1] != 4:
+            raise InvalidMeshError(f"tets must have shape (m, 4), got {tet_arr.shape}")
+        if len(tet_arr) == 0:
+            raise InvalidMeshError("the mesh has no tetrahedra")
+        if not np.issubdtype(tet_arr.dtype, np.integer):
+            raise InvalidMeshError(f"tet indices must be integers, got {tet_arr.dtype}")
+        tet_arr = tet_arr.astype(np.int64)  # copies; also fixes byte order
+        n = len(pts)
+        lo, hi = int(tet_arr.min()), int(tet_arr.max())
+        if lo < 0 or hi >= n:
+            raise InvalidMeshError(
+                f"tets use point indices {lo}..{hi}, but there are {n} points"
+            )
+        srt = np.sort(tet_arr, axis=1)
+        repeated = (srt[:, 1:] == srt[:, :-1]).any(axis=1)
+        if repeated.any():
+            raise InvalidMeshError(
+                f"{int(repeated.sum())} tets repeat a vertex "
+                f"(first: tet {int(np.argmax(repeated))})"
+            )
+        _check_manifold(srt, n)
+        volumes = _signed_volumes(pts, tet_arr)
+        negative = volumes < 0
+        tet_arr[negative] = tet_arr[negative][:, [0, 1, 3, 2]]
+        m = len(tet_arr)
+        reg = (
+            np.zeros(m, dtype=np.int64)
+            if regions is None
+            else np.asarray(regions).astype(np.int64).reshape(-1)
+        )
+        data = {k: np.array(v) for k, v in (cell_data or {}).items()}
+        emb = (
+            np.zeros((0, 3), dtype=np.int64)
+            if embedded_faces is None
+            else np.asarray(embedded_faces).astype(np.int64).reshape(-1, 3)
+        )
+        if len(emb) and (emb.min() < 0 or emb.max() >= n):
+            raise InvalidMeshError(
+                f"triangles use point indices {emb.min()}..{emb.max()}, "
+                f"but there are {n} points"
+            )
+        return cls(
+            points=pts,
+            tets=tet_arr,
+            regions=reg,
+            cell_data=data,
+            embedded_faces=emb,
+            extra_cells=extra_cells,
+            point_data={k: np.array(v) for k, v in (point_data or {}).items()},
+            n_reoriented=int(negative.sum()),
+        )
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def n_points(self) -> int:
+        """Number of points."""
+        return len(self.points)
+
+    @property
+    def n_tets(self) -> int:
+        """Number of tetrahedra."""
+        return len(self.tets)
+
+    # -------------------------------------------------------------- topology
+    @cached_property
+    def neighbors(self) -> IndexArray:
+        """(m, 4) int64: the tet across local face k, ``-1`` on the boundary."""
+        return topology.tet_neighbors(self.tets, self.n_points)
+
+    @cached_property
+    def boundary_faces(self) -> IndexArray:
+        """(k, 3) int64: faces with a single tet, outward-oriented."""
+        return topology.boundary_faces(self.tets, self.neighbors)
+
+    @cached_property
+    def vertex_stars(self) -> tuple[IndexArray, IndexArray]:
+        """The tets around each vertex as a CSR pair ``(indptr, indices)``."""
+        return topology.vertex_tets(self.tets, self.n_points)
+
+    @cached_property
+    def embedded_keys(self) -> npt.NDArray[np.int64]:
+        """Sorted unique keys of the embedded triangles (see ``face_keys``)."""
+        if len(self.embedded_faces) == 0:
+            return np.zeros(0, dtype=np.int64)
+        return np.unique(topology.face_keys(self.embedded_faces, self.n_points))
+
+    @cached_property
+    def locked_faces(self) -> BoolArray:
+        """(m, 4) bool: faces that must never change (boundary, interface, embedded)."""
+        return topology.locked_face_mask(
+            self.tets, self.neighbors, self.regions, self.embedded_keys, self.n_points
+        )
+
+    @cached_property
+    def constrained_faces(self) -> IndexArray:
+        """(k, 3) int64: every locked face once, vertices sorted, rows sorted."""
+        t, k = np.nonzero(self.locked_faces)
+        faces = np.sort(self.tets[t[:, None], topology.TET_FACES[k]], axis=1)
+        return np.unique(faces, axis=0)
+
+    @cached_property
+    def free_vertex_mask(self) -> BoolArray:
+        """(n,) bool: vertices that may move (used, and on no locked face)."""
+        used = np.zeros(self.n_points, dtype=bool)
+        used[self.tets.reshape(-1)] = True
+        t, k = np.nonzero(self.locked_faces)
+        on_locked = np.zeros(self.n_points, dtype=bool)
+        on_locked[self.tets[t[:, None], topology.TET_FACES[k]].reshape(-1)] = True
+        return used & ~on_locked
+
+    @cached_property
+    def interface_face_count(self) -> int:
+        """Number of faces between tets of different regions."""
+        nb = self.neighbors
+        t, k = np.nonzero(nb >= 0)
+        return int(np.count_nonzero(self.regions[t] != self.regions[nb[t, k]]) // 2)
+
+    # ----------------------------------------------------------------- copies
+    def with_points(self, points: npt.ArrayLike) -> TetMesh:
+        """Return a copy with other coordinates (same connectivity)."""
+        return replace(self, points=np.array(points, dtype=np.float64))
+
+    def with_tets(self, tets: npt.ArrayLike, parent: npt.ArrayLike) -> TetMesh:
+        """Return a copy with new tets; ``parent[i]`` is the old tet new tet i inherits.
+
+        Regions and every cell-data array follow ``parent``.
+        """
+        parent_idx = np.asarray(parent, dtype=np.int64)
+        return replace(
+            self,
+            tets=np.array(tets, dtype=np.int64),
+            regions=self.regions[parent_idx],
+            cell_data={k: v[parent_idx] for k, v in self.cell_data.items()},
+        )
+
+
+def _signed_volumes(points: FloatArray, tets: IndexArray) -> FloatArray:
+    p = points[tets]
+    return np.linalg.det(p[:, 1:] - p[:, :1]) / 6.0
+
+
+def _check_manifold(sorted_tets: IndexArray, n_points: int) -> None:
+    """Refuse duplicate tets and faces used by more than two tets."""
+    faces = sorted_tets[:, topology.TET_FACES].reshape(-1, 3)
+    keys = topology.face_keys(faces, n_points)
+    opposite = sorted_tets.reshape(-1)  # local face k omits local vertex k
+    order = np.lexsort((opposite, keys))
+    k, o = keys[order], opposite[order]
+    same = k[1:] == k[:-1]
+    # two tets sharing a face are the same tet when the vertex opposite it matches
+    dup = int(np.count_nonzero(same & (o[1:] == o[:-1])) // 4)
+    if dup:
+        raise InvalidMeshError(
+            f"{dup} tets are listed more than once (same four vertices)"
+        )
+    over = int(np.count_nonzero(same[1:] & same[:-1]))
+    if over:
+        raise InvalidMeshError(
+            f"{over} faces are shared by more than two tets (non-manifold mesh)"
+        )

@@ -1,0 +1,134 @@
+"""Index-array topology: faces, neighbours, vertex stars.
+
+Every function here takes integer arrays and returns new ones; nothing knows about
+coordinates except the re-orientation helpers.  Conventions follow scipy's
+``Delaunay``: local face ``k`` of a tet omits its local vertex ``k`` and
+``neighbors[t, k]`` is the tet across that face (``-1`` on the boundary).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+# Local face k omits vertex k.  The order of the three remaining vertices is chosen
+# so that, for a positively oriented tet, the face's normal (right-hand rule) points
+# out of the tet.
+TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
+TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
+
+
+def face_keys(faces: IndexArray, n_points: int) -> npt.NDArray[np.int64]:
+    """Return one int64 key per triangle, independent of its vertex order.
+
+    Parameters
+    ----------
+    faces : (k, 3) int64
+        Vertex indices.
+    n_points : int
+        Number of points; keys are exact while ``n_points**3 < 2**63``.
+
+    Returns
+    -------
+    keys : (k,) int64
+        Equal exactly when the two triangles have the same vertex set.
+
+    Raises
+    ------
+    ValueError
+        If ``n_points`` is too large for exact int64 keys (over 2 million).
+    """
+    if n_points >= 2_097_151:
+        raise ValueError(f"face keys need fewer than 2097151 points, got {n_points}")
+    s = np.sort(np.asarray(faces, dtype=np.int64), axis=1)
+    n = np.int64(max(n_points, 1))
+    return (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+
+
+def tet_neighbors(tets: IndexArray, n_points: int) -> IndexArray:
+    """Return the tet across each local face, ``-1`` on the boundary.
+
+    Parameters
+    ----------
+    tets : (m, 4) int64
+    n_points : int
+
+    Returns
+    -------
+    neighbors : (m, 4) int64
+        ``neighbors[t, k]`` shares the face of ``t`` that omits local vertex ``k``.
+        A face used by more than two tets (non-manifold input) pairs only two of
+        them; :func:`face_use_counts` detects that case.
+    """
+    m = len(tets)
+    keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points)
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    same = sorted_keys[1:] == sorted_keys[:-1]
+    neighbors = np.full(4 * m, -1, dtype=np.int64)
+    a = order[:-1][same]
+    b = order[1:][same]
+    neighbors[a] = b // 4
+    neighbors[b] = a // 4
+    return neighbors.reshape(m, 4)
+
+
+def face_use_counts(tets: IndexArray, n_points: int) -> npt.NDArray[np.int64]:
+    """Return how many tets use each distinct face (2 inside, 1 on the boundary)."""
+    keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points)
+    _, counts = np.unique(keys, return_counts=True)
+    return counts
+
+
+def boundary_faces(tets: IndexArray, neighbors: IndexArray) -> IndexArray:
+    """Return the faces with no neighbour, outward-oriented for positive tets.
+
+    Returns
+    -------
+    faces : (k, 3) int64
+    """
+    t, k = np.nonzero(neighbors < 0)
+    return tets[t[:, None], TET_FACES[k]]
+
+
+def vertex_tets(tets: IndexArray, n_points: int) -> tuple[IndexArray, IndexArray]:
+    """Return the star of every vertex as a CSR pair ``(indptr, indices)``.
+
+    ``indices[indptr[v]:indptr[v + 1]]`` are the tets containing vertex ``v``, in
+    increasing order.
+    """
+    flat = tets.reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=n_points)
+    indptr = np.zeros(n_points + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return indptr, (order // 4).astype(np.int64)
+
+
+def locked_face_mask(
+    tets: IndexArray,
+    neighbors: IndexArray,
+    regions: IndexArray,
+    constrained_keys: npt.NDArray[np.int64],
+    n_points: int,
+) -> BoolArray:
+    """Return which local faces must never be removed by a re-triangulation.
+
+    A face is locked when it is on the boundary, between tets of different
+    regions, or listed in ``constrained_keys`` (embedded surfaces).
+
+    Returns
+    -------
+    locked : (m, 4) bool
+    """
+    locked = neighbors < 0
+    inner = ~locked
+    t, k = np.nonzero(inner)
+    locked[t, k] = regions[t] != regions[neighbors[t, k]]
+    if len(constrained_keys):
+        keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points).reshape(-1, 4)
+        locked |= np.isin(keys, constrained_keys)
+    return locked

@@ -1,0 +1,398 @@
+"""The meshio adapter: the only module that reads or writes mesh files.
+
+meshio has sharp edges, each handled here (verified on meshio 5.3.5):
+
+* it guesses ``.msh`` as ANSYS and writes ANSYS for ``.msh``, so the format is always
+  picked from our own suffix table, and ``.msh`` is written as Gmsh 2.2 (its 4.1
+  writer rejects tets plus triangles);
+* its readers print to stdout and some call ``sys.exit`` on a corrupt file, so reads
+  run with stdout captured and ``SystemExit`` turned into :class:`MeshReadError`;
+* it returns int32 or big-endian arrays depending on the reader; the engine casts.
+
+Files are written atomically: to a temporary file beside the target, then renamed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io as _io
+import logging
+import os
+import tempfile
+import warnings
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .engine.mesh import CellBlock, TetMesh
+from .errors import InvalidMeshError, MeshReadError, MeshWriteError
+
+logger = logging.getLogger(__name__)
+
+# suffix -> (meshio reader name, meshio writer name)
+FORMATS: dict[str, tuple[str, str]] = {
+    ".msh": ("gmsh", "gmsh22"),
+    ".vtu": ("vtu", "vtu"),
+    ".vtk": ("vtk", "vtk"),
+    ".mesh": ("medit", "medit"),
+    ".meshb": ("medit", "medit"),
+    ".inp": ("abaqus", "abaqus"),
+    ".xdmf": ("xdmf", "xdmf"),
+    ".xmf": ("xdmf", "xdmf"),
+    ".med": ("med", "med"),
+    ".f3grid": ("flac3d", "flac3d"),
+    ".dat": ("tecplot", "tecplot"),
+    ".tec": ("tecplot", "tecplot"),
+    ".ele": ("tetgen", "tetgen"),
+    ".node": ("tetgen", "tetgen"),
+    ".ugrid": ("ugrid", "ugrid"),
+    ".su2": ("su2", "su2"),
+}
+SURFACE_FORMATS: dict[str, str] = {
+    ".stl": "stl",
+    ".obj": "obj",
+    ".off": "off",
+    ".ply": "ply",
+}
+
+# Integer per-tet arrays with at most this many distinct values are region tags;
+# more (e.g. element ids) are carried as data but do not constrain faces.
+MAX_REGION_TAGS = 10_000
+
+
+def _suffix(path: Path) -> str:
+    return path.suffix.lower()
+
+
+def mesh_format(path: str | os.PathLike[str], *, writing: bool = False) -> str:
+    """Return the meshio format name for a volume-mesh path, by its suffix.
+
+    Raises
+    ------
+    MeshReadError, MeshWriteError
+        If the suffix is not a known volume-mesh format.
+    """
+    p = Path(path)
+    entry = FORMATS.get(_suffix(p))
+    if entry is None:
+        known = ", ".join(sorted(FORMATS))
+        what = "write" if writing else "read"
+        err = MeshWriteError if writing else MeshReadError
+        raise err(
+            f"{p}: cannot {what} {p.suffix or 'files without a suffix'!r} as a "
+            f"tetrahedral mesh; use one of {known}"
+        )
+    return entry[1] if writing else entry[0]
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence meshio's prints and warnings; they go to the log instead.
+
+    stdout must carry only our data, and meshio prints both to stdout and, through
+    rich, to stderr.
+    """
+    sink = _io.StringIO()
+    try:
+        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                yield
+    finally:
+        _log_lines(sink.getvalue())
+
+
+def _log_lines(text: str) -> None:
+    for line in text.splitlines():
+        if line.strip():
+            logger.info("meshio: %s", line.strip())
+
+
+def _read_raw(path: Path, file_format: str) -> Any:
+    import meshio  # heavy; keep `odt --help` fast
+
+    if not path.exists():
+        raise MeshReadError(f"{path}: no such file")
+    if path.is_dir():
+        raise MeshReadError(f"{path}: is a directory, expected a mesh file")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(1)
+    except OSError as err:
+        raise MeshReadError(f"{path}: cannot open ({err.strerror})") from None
+    if not head:
+        raise MeshReadError(f"{path}: the file is empty")
+    try:
+        with _quiet():
+            return meshio.read(path, file_format=file_format)
+    except SystemExit:  # some meshio readers call sys.exit on a corrupt file
+        raise MeshReadError(f"{path}: not a valid {file_format} file") from None
+    except MemoryError:
+        raise MeshReadError(f"{path}: not a valid {file_format} file") from None
+    except Exception as err:  # ReadError, ValueError, IndexError, ...: all bad input
+        detail = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        detail = detail[:200]
+        raise MeshReadError(
+            f"{path}: not a valid {file_format} file"
+            + (f" ({type(err).__name__}: {detail})" if detail else "")
+        ) from None
+
+
+def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
+    """Read a tetrahedral mesh file into a :class:`TetMesh`.
+
+    The format comes from the suffix (see ``FORMATS``).  Tets are re-oriented to
+    positive volume; every per-tet cell-data array is kept by name; integer arrays
+    with few distinct values (``gmsh:physical``, ``medit:ref``, ``mat_id``, ...)
+    define regions whose interfaces stay fixed; triangles in the file become
+    embedded faces that stay fixed too; other cells are carried unchanged.
+
+    Raises
+    ------
+    MeshReadError
+        Missing, unreadable, empty or corrupt file, unknown suffix, no tetrahedra,
+        quadratic tetrahedra.
+    InvalidMeshError
+        The file parses but is not a valid mesh (see ``TetMesh.from_arrays``).
+    """
+    p = Path(path)
+    raw = _read_raw(p, mesh_format(p))
+    try:
+        return _from_meshio(raw)
+    except InvalidMeshError as err:
+        raise InvalidMeshError(f"{p}: {err}") from None
+    except MeshReadError as err:
+        raise MeshReadError(f"{p}: {err}") from None
+
+
+def _from_meshio(raw: Any) -> TetMesh:
+    points = np.asarray(raw.points)
+    if points.ndim != 2 or points.shape[1] != 3:
+        dim = points.shape[1] if points.ndim == 2 else points.ndim
+        raise InvalidMeshError(
+            f"points are {dim}-D; a tetrahedral mesh needs 3-D points"
+        )
+    types = [block.type for block in raw.cells]
+    if "tetra" not in types:
+        if any(t.startswith("tetra") for t in types):
+            raise MeshReadError(
+                f"only linear tetrahedra are supported, found {sorted(set(types))}"
+            )
+        found = ", ".join(f"{t}" for t in sorted(set(types))) or "no cells"
+        raise MeshReadError(f"no tetrahedra in the file (found {found})")
+    names = list(raw.cell_data)
+    tet_parts: list[npt.NDArray[Any]] = []
+    tet_data: dict[str, list[npt.NDArray[Any]]] = {name: [] for name in names}
+    extra: list[CellBlock] = []
+    triangles: list[npt.NDArray[Any]] = []
+    for i, block in enumerate(raw.cells):
+        data = {name: np.asarray(raw.cell_data[name][i]) for name in names}
+        if block.type == "tetra":
+            tet_parts.append(np.asarray(block.data))
+            for name in names:
+                tet_data[name].append(data[name])
+        else:
+            extra.append(CellBlock(block.type, np.asarray(block.data), data))
+            if block.type == "triangle":
+                triangles.append(np.asarray(block.data))
+    tets = np.concatenate(tet_parts)
+    cell_data = {name: np.concatenate(parts) for name, parts in tet_data.items()}
+    regions = region_ids(cell_data)
+    faces = np.concatenate(triangles) if triangles else None
+    if (
+        faces is not None
+        and len(faces)
+        and (faces.min() < 0 or faces.max() >= len(points))
+    ):
+        raise InvalidMeshError(
+            f"triangles use point indices {faces.min()}..{faces.max()}, "
+            f"but there are {len(points)} points"
+        )
+    return TetMesh.from_arrays(
+        points,
+        tets,
+        regions=regions,
+        cell_data=cell_data,
+        embedded_faces=faces,
+        extra_cells=tuple(extra),
+        point_data={k: np.asarray(v) for k, v in raw.point_data.items()},
+    )
+
+
+def region_ids(
+    cell_data: Mapping[str, npt.NDArray[Any]],
+) -> npt.NDArray[np.int64] | None:
+    """Combine the integer tag arrays of the tets into one region id per tet.
+
+    Two tets are in the same region when they agree on every integer array with at
+    most ``MAX_REGION_TAGS`` distinct values.  Returns ``None`` when no array is a
+    tag array (one region).
+    """
+    columns = []
+    for values in cell_data.values():
+        arr = np.asarray(values)
+        if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
+            continue
+        uniq, inverse = np.unique(arr, return_inverse=True)
+        if len(uniq) <= MAX_REGION_TAGS:
+            columns.append(inverse.reshape(-1))
+    if not columns:
+        return None
+    _, ids = np.unique(np.stack(columns, axis=1), axis=0, return_inverse=True)
+    return ids.reshape(-1).astype(np.int64)
+
+
+def to_meshio(
+    mesh: TetMesh,
+    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None = None,
+    *,
+    file_format: str | None = None,
+) -> Any:
+    """Return a ``meshio.Mesh`` of ``mesh``: tets first, then the carried cells.
+
+    ``extra_cell_data`` adds per-tet arrays (e.g. quality); carried cell blocks get
+    zeros for arrays they do not have.  For Gmsh output the regions become
+    ``gmsh:physical``/``gmsh:geometrical`` when the mesh has no such tags, and
+    other arrays are written as ElementData (as plain Python numbers: meshio 5.3.5
+    writes numpy 2 scalars by their repr) only when the tets are the only cells
+    (its reader cannot split ElementData over several cell blocks).
+    """
+    import meshio
+
+    tet_data = dict(mesh.cell_data)
+    tet_data.update(extra_cell_data or {})
+    gmsh = file_format == "gmsh22"
+    if gmsh:
+        tags = {k: v for k, v in tet_data.items() if k.startswith("gmsh:")}
+        for key in ("gmsh:physical", "gmsh:geometrical"):
+            tags.setdefault(key, np.asarray(mesh.regions) + 1)
+        others = {k: v for k, v in tet_data.items() if not k.startswith("gmsh:")}
+        if mesh.extra_cells and others:
+            logger.warning(
+                "Gmsh output keeps region tags only; cell arrays %s need .vtu/.vtk",
+                sorted(others),
+            )
+            others = {}
+        tet_data = {**tags, **{k: _plain(v) for k, v in others.items()}}
+    cells = [("tetra", np.asarray(mesh.tets))]
+    cells += [(block.cell_type, block.data) for block in mesh.extra_cells]
+    names = list(tet_data)
+    for block in mesh.extra_cells:
+        names += [n for n in block.cell_data if n not in names and (not gmsh or n.startswith("gmsh:"))]
+    cell_data: dict[str, list[npt.NDArray[Any]]] = {}
+    for name in names:
+        ref = tet_data.get(name)
+        if ref is None:
+            ref = next(b.cell_data[name] for b in mesh.extra_cells if name in b.cell_data)
+        ref = np.asarray(ref)
+        blocks = [np.asarray(tet_data[name]) if name in tet_data else _zeros(ref, mesh.n_tets)]
+        for block in mesh.extra_cells:
+            blocks.append(
+                np.asarray(block.cell_data[name])
+                if name in block.cell_data
+                else _zeros(ref, len(block.data))
+            )
+        cell_data[name] = blocks
+    return meshio.Mesh(
+        np.asarray(mesh.points), cells, cell_data=cell_data, point_data=dict(mesh.point_data)
+    )
+
+
+def _plain(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
+    return np.asarray(values, dtype=np.float64).astype(object)
+
+
+def _zeros(ref: npt.NDArray[Any], n: int) -> npt.NDArray[Any]:
+    return np.zeros((n,) + ref.shape[1:], dtype=ref.dtype)
+
+
+def write_mesh(
+    mesh: TetMesh,
+    path: str | os.PathLike[str],
+    *,
+    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None = None,
+) -> None:
+    """Write ``mesh`` atomically in the format its suffix names.
+
+    The file is written to a temporary file in the target's folder and renamed
+    into place only once complete, so a failure leaves an existing file untouched
+    and no partial file behind.
+
+    Raises
+    ------
+    MeshWriteError
+        Unknown suffix, missing or unwritable folder, or a writer failure.
+    """
+    import meshio
+
+    p = Path(path)
+    file_format = mesh_format(p, writing=True)
+    folder = p.parent if str(p.parent) else Path(".")
+    if not folder.is_dir():
+        raise MeshWriteError(f"{p}: the folder {folder} does not exist")
+    if p.is_dir():
+        raise MeshWriteError(f"{p}: is a directory, expected a file name")
+    if not os.access(folder, os.W_OK):
+        raise MeshWriteError(f"{p}: the folder {folder} is not writable")
+    out = to_meshio(mesh, extra_cell_data, file_format=file_format)
+    kwargs: dict[str, Any] = {}
+    if file_format == "xdmf":
+        kwargs["data_format"] = "XML"  # inline, so one file can be renamed atomically
+    if file_format == "gmsh22":
+        kwargs["binary"] = False
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix, dir=folder)
+    os.close(fd)
+    try:
+        with _quiet():
+            meshio.write(tmp, out, file_format=file_format, **kwargs)
+        mode = 0o666 & ~_umask()
+        os.chmod(tmp, mode)
+        os.replace(tmp, p)
+    except BaseException as err:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(err, OSError):
+            raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
+        if isinstance(err, Exception):
+            raise MeshWriteError(
+                f"{p}: the {file_format} writer failed ({err})"
+            ) from None
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def read_surface(
+    path: str | os.PathLike[str],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """Read a closed triangle surface (STL, OBJ, OFF, PLY) as points and triangles.
+
+    Duplicate vertices (as STL stores them) are welded exactly.
+
+    Raises
+    ------
+    MeshReadError
+        Unreadable file or no triangles.
+    """
+    p = Path(path)
+    fmt = SURFACE_FORMATS.get(_suffix(p))
+    if fmt is None:
+        raise MeshReadError(
+            f"{p}: not a surface format; use one of {', '.join(sorted(SURFACE_FORMATS))}"
+        )
+    raw = _read_raw(p, fmt)
+    tris = [np.asarray(b.data) for b in raw.cells if b.type == "triangle"]
+    if not tris:
+        found = sorted({b.type for b in raw.cells}) or ["no cells"]
+        raise MeshReadError(f"{p}: no triangles in the file (found {', '.join(found)})")
+    points = np.asarray(raw.points, dtype=np.float64)[:, :3]
+    faces = np.concatenate(tris).astype(np.int64)
+    uniq, inverse = np.unique(points, axis=0, return_inverse=True)
+    return uniq, inverse.reshape(-1)[faces]

@@ -1,0 +1,69 @@
+"""Shared fixtures: small hand-made meshes with known properties."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+from odt_cli.engine.mesh import TetMesh
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "meshes"
+SAMPLES = ROOT / "sample_meshes"
+
+
+@pytest.fixture
+def regular_tet() -> np.ndarray:
+    """(1, 4, 3) regular tet of edge 2*sqrt(2) (alternate cube corners)."""
+    return np.array([[[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]], dtype=float)
+
+
+def oriented(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Return ``tets`` re-ordered to positive volume (independent of the engine)."""
+    p = points[tets]
+    neg = np.linalg.det(p[:, 1:] - p[:, :1]) < 0
+    out = tets.astype(np.int64).copy()
+    out[neg] = out[neg][:, [0, 1, 3, 2]]
+    return out
+
+
+def random_cube(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Delaunay of the cube's corners plus ``n`` seeded random points (mixed orientation)."""
+    rng = np.random.default_rng(seed)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    points = np.concatenate([corners, rng.uniform(0.05, 0.95, size=(n, 3))])
+    return points, Delaunay(points).simplices.astype(np.int64)
+
+
+@pytest.fixture
+def cube_mesh() -> TetMesh:
+    """Delaunay of 300 random points in the unit cube plus its corners."""
+    points, tets = random_cube(300, seed=1)
+    return TetMesh.from_arrays(points, tets)
+
+
+def carved_two_region(n: int = 600, seed: int = 3) -> TetMesh:
+    """A non-convex (one octant carved away), two-material mesh."""
+    points, tets = random_cube(n, seed)
+    c = points[tets].mean(axis=1)
+    keep = ~((c > 0.5).all(axis=1))
+    tets = tets[keep]
+    region = np.where(c[keep, 0] < 0.5, 1, 2)
+    return TetMesh.from_arrays(points, tets, regions=region, cell_data={"material": region})
+
+
+@pytest.fixture
+def two_region_mesh() -> TetMesh:
+    """See :func:`carved_two_region`."""
+    return carved_two_region()
+
+
+def shared_mesh(name: str) -> Path:
+    """Path of a mesh in ../shared/meshes, skipping the test when it is absent."""
+    path = SHARED / name
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+    return path

@@ -1,0 +1,126 @@
+"""Quality measures against closed forms and invariances."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from odt_cli.engine.quality import (
+    dihedral_angles,
+    mean_ratios,
+    min_sines,
+    odt_energies,
+    radius_ratios,
+    signed_volumes,
+)
+
+RIGHT = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]], dtype=float)
+
+
+def test_regular_tet_is_perfect(regular_tet):
+    # a regular tet has rho = 1, mean ratio 1 and all dihedrals arccos(1/3)
+    assert np.allclose(radius_ratios(regular_tet), 1.0)
+    assert np.allclose(mean_ratios(regular_tet), 1.0)
+    assert np.allclose(min_sines(regular_tet), 1.0)
+    assert np.allclose(dihedral_angles(regular_tet), np.arccos(1.0 / 3.0))
+    # edge 2 sqrt 2: V = a^3 / (6 sqrt 2) = 8/3, and this corner order is negative
+    assert np.isclose(abs(signed_volumes(regular_tet)[0]), 8.0 / 3.0)
+
+
+def test_right_corner_tet():
+    # r_in = 1 / (3 + sqrt 3), R = sqrt(3)/2  =>  rho = 3 r / R = sqrt(3) - 1
+    assert np.isclose(radius_ratios(RIGHT)[0], np.sqrt(3.0) - 1.0)
+    ang = np.sort(np.degrees(dihedral_angles(RIGHT)[0]))
+    # three right angles at the corner edges, three arccos(1/sqrt 3) at the far ones
+    assert np.allclose(ang[3:], 90.0)
+    assert np.allclose(ang[:3], np.degrees(np.arccos(1 / np.sqrt(3.0))))
+    assert np.isclose(signed_volumes(RIGHT)[0], 1.0 / 6.0)
+    # Q = |T|/20 * sum l^2 = (1/6)/20 * (3 * 1 + 3 * 2)
+    assert np.isclose(odt_energies(RIGHT)[0], 9.0 / 120.0)
+
+
+def test_flat_tet_scores_zero():
+    flat = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]], dtype=float)
+    assert radius_ratios(flat)[0] == 0.0
+    assert mean_ratios(flat)[0] == 0.0
+    assert set(np.round(np.degrees(dihedral_angles(flat)[0]))) <= {0.0, 180.0}
+    collapsed = np.zeros((1, 4, 3))
+    assert radius_ratios(collapsed)[0] == 0.0
+    assert np.isfinite(dihedral_angles(collapsed)).all()
+
+
+def test_odt_energy_matches_quadrature():
+    # independent: Monte Carlo-free exact check with the Grundmann-Moeller-like
+    # degree-2 rule on the interpolation error f_I - f for f = |x|^2
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(1, 4, 3))
+    # sample barycentric points on a fine lattice and integrate numerically
+    k = 60
+    idx = np.array(
+        [(a, b, c) for a in range(k + 1) for b in range(k + 1 - a) for c in range(k + 1 - a - b)]
+    )
+    lam = np.column_stack([idx, k - idx.sum(axis=1)]) / k
+    x = lam @ p[0]
+    err = lam @ (p[0] ** 2).sum(axis=1) - (x**2).sum(axis=1)
+    # lattice average of a quadratic over a simplex converges at O(1/k^2)
+    approx = err.mean() * abs(signed_volumes(p)[0])
+    assert np.isclose(odt_energies(p)[0], approx, rtol=0.05)
+
+
+tets_strategy = arrays(
+    np.float64, (3, 4, 3), elements=st.floats(-10, 10, allow_nan=False, width=64)
+)
+
+
+@settings(derandomize=True, deadline=None, max_examples=60)
+@given(
+    tets=tets_strategy,
+    scale=st.floats(1e-3, 1e3),
+    shift=arrays(np.float64, 3, elements=st.floats(-100, 100)),
+    rot=st.integers(0, 2**31 - 1),
+    perm=st.permutations(range(4)),
+)
+def test_invariant_under_similarity_and_order(tets, scale, shift, rot, perm):
+    tp = tets
+    rho = radius_ratios(tp)
+    keep = rho > 1e-3  # near-flat tets are ill-conditioned; invariance is for real tets
+    if not keep.any():
+        return
+    tp = tp[keep]
+    r = Rotation.random(random_state=rot).as_matrix()
+    moved = (tp @ r.T) * scale + shift
+    reordered = tp[:, list(perm)]
+    for f in (radius_ratios, mean_ratios, min_sines):
+        base = f(tp)
+        assert np.allclose(f(moved), base, rtol=1e-6, atol=1e-9)
+        assert np.allclose(f(reordered), base, rtol=1e-9, atol=1e-12)
+    assert np.allclose(
+        np.sort(dihedral_angles(moved), axis=1), np.sort(dihedral_angles(tp), axis=1), atol=1e-6
+    )
+    assert np.allclose(
+        np.sort(dihedral_angles(reordered), axis=1), np.sort(dihedral_angles(tp), axis=1), atol=1e-9
+    )
+    v = signed_volumes(tp)
+    assert np.allclose(np.abs(signed_volumes(moved)), np.abs(v) * scale**3, rtol=1e-6)
+    assert np.allclose(odt_energies(moved), odt_energies(tp) * scale**5, rtol=1e-6)
+
+
+def test_dihedral_angles_match_normals():
+    # independent check: interior angle equals arccos of minus the normals' cosine
+    rng = np.random.default_rng(5)
+    tp = rng.normal(size=(50, 4, 3))
+    ang = dihedral_angles(tp)
+    faces = [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]
+    pairs = [(2, 3), (1, 3), (1, 2), (0, 3), (0, 2), (0, 1)]
+    for t in range(5):
+        normals = []
+        for f in faces:
+            a, b, c = tp[t, f]
+            n = np.cross(b - a, c - a)
+            normals.append(n / np.linalg.norm(n))
+        for e, (i, j) in enumerate(pairs):
+            expect = np.pi - np.arccos(np.clip(normals[i] @ normals[j], -1, 1))
+            assert np.isclose(ang[t, e], expect, atol=1e-7)
