@@ -281,14 +281,22 @@ def to_meshio(
     cells += [(block.cell_type, block.data) for block in mesh.extra_cells]
     names = list(tet_data)
     for block in mesh.extra_cells:
-        names += [n for n in block.cell_data if n not in names and (not gmsh or n.startswith("gmsh:"))]
+        names += [
+            n
+            for n in block.cell_data
+            if n not in names and (not gmsh or n.startswith("gmsh:"))
+        ]
     cell_data: dict[str, list[npt.NDArray[Any]]] = {}
     for name in names:
         ref = tet_data.get(name)
         if ref is None:
-            ref = next(b.cell_data[name] for b in mesh.extra_cells if name in b.cell_data)
+            ref = next(
+                b.cell_data[name] for b in mesh.extra_cells if name in b.cell_data
+            )
         ref = np.asarray(ref)
-        blocks = [np.asarray(tet_data[name]) if name in tet_data else _zeros(ref, mesh.n_tets)]
+        blocks = [
+            np.asarray(tet_data[name]) if name in tet_data else _zeros(ref, mesh.n_tets)
+        ]
         for block in mesh.extra_cells:
             blocks.append(
                 np.asarray(block.cell_data[name])
@@ -297,7 +305,10 @@ def to_meshio(
             )
         cell_data[name] = blocks
     return meshio.Mesh(
-        np.asarray(mesh.points), cells, cell_data=cell_data, point_data=dict(mesh.point_data)
+        np.asarray(mesh.points),
+        cells,
+        cell_data=cell_data,
+        point_data=dict(mesh.point_data),
     )
 
 

@@ -138,3 +138,16 @@ def _esc(text: str) -> str:
     from rich.markup import escape
 
     return escape(text)
+
+
+def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, Any]:
+    """Return the ``odt improve --json`` object of one run."""
+    return {
+        "schema": SCHEMA,
+        "input": stats_dict(result.before, input_file),
+        "output": stats_dict(result.after, output_file),
+        "seconds": result.seconds,
+        "stop_reason": result.stop_reason,
+        "rolled_back": list(result.rolled_back),
+        "cycles": [record.as_dict() for record in result.history],
+    }

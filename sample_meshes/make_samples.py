@@ -128,9 +128,14 @@ def two_materials(rng: np.random.Generator, h: float = 0.08) -> tuple[np.ndarray
 
 
 def cube_random(rng: np.random.Generator, n: int = 2000) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's Figure 1: Delaunay of random points in a cube (with its corners)."""
-    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
-    points = np.concatenate([corners, rng.uniform(0, 1, size=(n, 3))])
+    """The paper's Figure 1: Delaunay of random points in a cube.
+
+    The cube's faces carry random points at the interior's density (a hull of
+    only the corners would leave every tet at the boundary a needle).
+    """
+    h = n ** (-1.0 / 3.0)
+    surf = _face_points(np.zeros(3), np.ones(3), h, rng)
+    points = np.concatenate([surf, rng.uniform(h / 3, 1 - h / 3, size=(n, 3))])
     return points, peel_flat(points, _delaunay(points))
 
 

@@ -31,10 +31,30 @@ def oriented(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 
 def random_cube(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Delaunay of the cube's corners plus ``n`` seeded random points (mixed orientation)."""
+    """Delaunay of ``n`` seeded random points in the unit cube, as scipy stores it.
+
+    The corners and a jittered grid on every face (in-plane jitter, so the faces
+    stay flat but no four points are co-circular) make a boundary as fine as the
+    interior; scipy's tets come in mixed orientation.
+    """
     rng = np.random.default_rng(seed)
-    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
-    points = np.concatenate([corners, rng.uniform(0.05, 0.95, size=(n, 3))])
+    k = max(int(round(n ** (1.0 / 3.0))), 2)
+    g = np.linspace(0.0, 1.0, k + 1)
+    uu, vv = np.meshgrid(g, g, indexing="ij")
+    faces = []
+    for axis in range(3):
+        for side in (0.0, 1.0):
+            p = np.zeros((uu.size, 3))
+            others = [a for a in range(3) if a != axis]
+            p[:, axis] = side
+            p[:, others[0]] = uu.ravel()
+            p[:, others[1]] = vv.ravel()
+            faces.append(p)
+    surf = np.unique(np.concatenate(faces), axis=0)
+    inside = (surf > 1e-9) & (surf < 1 - 1e-9)
+    surf = np.where(inside, surf + rng.uniform(-0.25 / k, 0.25 / k, surf.shape), surf)
+    inner = rng.uniform(0.3 / k, 1 - 0.3 / k, size=(n, 3))
+    points = np.concatenate([surf, inner])
     return points, Delaunay(points).simplices.astype(np.int64)
 
 

@@ -1,0 +1,398 @@
+"""The one cycle loop: ODT smoothing alternated with re-triangulation.
+
+``improve(mesh, options)`` runs up to ``options.cycles`` cycles of the paper's
+method (section 5):
+
+1. :func:`smooth_odt` moves every free vertex by formula (5), checks legality
+   (container, then signed volumes) and places illegal ones by the constrained
+   model of eqs. (8)-(11) (chaos search, then BFGS);
+2. :func:`flip_to_delaunay` flips back toward Delaunay, never removing a
+   constrained face (boundary, material interfaces, embedded surfaces);
+
+and, unless ``options.quality_phase`` is off, a quality phase that goes beyond the
+paper and attacks the worst tets, which ODT + Delaunay is blind to:
+
+3. quality flips (2-3, 3-2, 4-4, edge removal), each accepted only if it raises the
+   local minimum quality (:func:`flip_to_quality`);
+4. optimisation-based smoothing of the vertices of the worst tets, maximising the
+   minimum quality of their stars (:func:`optimize_vertices`), then quality flips
+   again on what changed.
+
+After the last cycle the quality phase polishes: a few rounds of smoothing that
+raise each star's total quality without lowering its minimum, worst-tet
+optimisation and quality flips.  Every cycle is checked (no inverted tet, locked
+faces kept); the full invariant check of :mod:`invariants` runs at the end (and
+after every cycle with ``check_every_cycle``), and a mesh that fails is never
+returned: the last valid one is.  Progress goes to an ``on_cycle`` callback;
+nothing here prints.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from .invariants import violations
+from .mesh import TetMesh
+from .odt import smooth_odt
+from .optimize import optimize_vertices, smooth_mean_quality
+from .quality import METRICS, QualitySummary, radius_ratios, summarize
+from .retriangulate import flip_to_delaunay, flip_to_quality
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+# CLI spelling of --quality -> (metric of quality.METRICS, of the flip kernel,
+# of the optimisation kernels)
+QUALITY_CHOICES = {
+    "radius-ratio": ("radius_ratio", "radius_ratio", "radius_ratio"),
+    "dihedral": ("min_sine", "min_sine", "dihedral"),
+    "mean-ratio": ("mean_ratio", "mean_ratio", "mean_ratio"),
+}
+
+
+@dataclass(frozen=True)
+class ImproveOptions:
+    """Settings of :func:`improve` (the CLI's ``odt improve`` flags).
+
+    Attributes
+    ----------
+    cycles : int
+        Smoothing + re-triangulation cycles.
+    tol : float
+        Stop early when a cycle raises the mean radius ratio by less (0: never).
+    mode : {"sweep", "jacobi"}
+        How ODT moves are applied (see :func:`smooth_odt`).
+    fallback : {"chaos-bfgs", "reject"}
+        What to do where formula (5) is illegal.
+    quality_phase : bool
+        Run the sliver-removal phase (beyond the paper).
+    quality : {"radius-ratio", "dihedral", "mean-ratio"}
+        What the quality phase maximises.
+    worst_fraction : float
+        The quality phase optimises the vertices of tets whose quality is below
+        ``max(worst_floor, this quantile)``.
+    worst_floor : float
+    polish_rounds : int
+        Rounds of the final polish.
+    threshold : float
+        The report's "below" threshold (radius ratio).
+    seed : int or None
+        Seeds the chaos search.
+    check_every_cycle : bool
+        Run the full invariant check after every cycle, not only at the end.
+    """
+
+    cycles: int = 10
+    tol: float = 0.0
+    mode: str = "sweep"
+    fallback: str = "chaos-bfgs"
+    quality_phase: bool = True
+    quality: str = "radius-ratio"
+    worst_fraction: float = 0.02
+    worst_floor: float = 0.5
+    polish_rounds: int = 4
+    interleave: bool = True
+    threshold: float = 0.01
+    seed: int | None = 0
+    check_every_cycle: bool = False
+
+    def __post_init__(self) -> None:
+        if self.quality not in QUALITY_CHOICES:
+            raise ValueError(
+                f"quality must be one of {sorted(QUALITY_CHOICES)}, got {self.quality!r}"
+            )
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """The figures of one cycle, as ``--json`` reports them."""
+
+    cycle: int
+    moved: int
+    illegal: int
+    fallback: int
+    kept: int
+    guarded: int
+    flips: int
+    quality_flips: int
+    optimized: int
+    seconds: float
+    rho_min: float
+    rho_mean: float
+    below: int
+    threshold: float
+
+    def as_dict(self) -> dict[str, object]:
+        """Return the ``cycles[i]`` object of the ``--json`` report."""
+        return {
+            "cycle": self.cycle,
+            "moved": self.moved,
+            "illegal": self.illegal,
+            "fallback": self.fallback,
+            "kept": self.kept,
+            "guarded": self.guarded,
+            "flips": self.flips,
+            "quality_flips": self.quality_flips,
+            "optimized": self.optimized,
+            "seconds": self.seconds,
+            "radius_ratio": {"min": self.rho_min, "mean": self.rho_mean},
+            "below": {"threshold": self.threshold, "count": self.below},
+        }
+
+
+@dataclass(frozen=True)
+class ImproveResult:
+    """The improved mesh and how it was reached."""
+
+    mesh: TetMesh
+    before: QualitySummary
+    after: QualitySummary
+    history: list[CycleRecord] = field(default_factory=list)
+    stop_reason: str = "cycles"
+    seconds: float = 0.0
+    rolled_back: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _State:
+    """The working mesh of a run: arrays plus the locks and parents carried along."""
+
+    points: FloatArray
+    tets: IndexArray
+    locked: BoolArray
+    neighbors: IndexArray
+    parent: IndexArray  # into the tets of the input mesh
+
+    def flipped(self, result: object) -> int:
+        self.tets = result.tets  # type: ignore[attr-defined]
+        self.locked = result.locked  # type: ignore[attr-defined]
+        self.neighbors = result.neighbors  # type: ignore[attr-defined]
+        self.parent = self.parent[result.parent]  # type: ignore[attr-defined]
+        return int(result.n_flips)  # type: ignore[attr-defined]
+
+
+def improve(
+    mesh: TetMesh,
+    options: ImproveOptions | None = None,
+    *,
+    on_cycle: Callable[[CycleRecord], None] | None = None,
+) -> ImproveResult:
+    """Improve ``mesh`` by alternating ODT smoothing and re-triangulation.
+
+    Parameters
+    ----------
+    mesh : TetMesh
+    options : ImproveOptions, optional
+    on_cycle : callable, optional
+        Called with each cycle's :class:`CycleRecord`.
+
+    Returns
+    -------
+    ImproveResult
+        ``mesh`` keeps the vertex count, every constrained vertex and face, and
+        the total and per-region volume.  With the quality phase its minimum
+        radius ratio is never below the input's (if the last cycle's is, the
+        best cycle is returned); the paper's method alone is returned as it ends.
+    """
+    opts = options or ImproveOptions()
+    start = time.perf_counter()
+    rng = np.random.default_rng(opts.seed)
+    before = summarize(mesh, threshold=opts.threshold)
+    movable = mesh.free_vertex_mask
+    state = _State(
+        points=np.array(mesh.points),
+        tets=np.array(mesh.tets),
+        locked=mesh.locked_faces,
+        neighbors=mesh.neighbors,
+        parent=np.arange(mesh.n_tets),
+    )
+    n_locked = int(mesh.locked_faces.sum())
+    last_good = _snapshot(state)
+    best, best_key = _snapshot(state), _key(state.points, state.tets)
+    history: list[CycleRecord] = []
+    rolled_back: list[str] = []
+    stop_reason = "cycles"
+    prev_mean = before.radius_ratio_mean
+    for cycle in range(1, opts.cycles + 1):
+        t0 = time.perf_counter()
+        smooth = smooth_odt(
+            state.points,
+            state.tets,
+            movable,
+            mode=opts.mode,
+            fallback=opts.fallback,
+            rng=rng,
+        )
+        state.points = smooth.points
+        n_flips = state.flipped(
+            flip_to_delaunay(state.points, state.tets, state.locked, neighbors=state.neighbors)
+        )
+        q_flips = optimized = 0
+        if opts.quality_phase and (opts.interleave or cycle == opts.cycles):
+            q_flips, optimized = _quality_round(state, movable, opts, full=True)
+        problem = _cheap_check(state, n_locked)
+        if not problem and opts.check_every_cycle:
+            problem = "; ".join(violations(mesh, _to_mesh(mesh, state)))
+        if problem:
+            rolled_back.append(f"cycle {cycle}: {problem}")
+            stop_reason = f"invariant violated in cycle {cycle}, rolled back"
+            logger.warning("cycle %d rolled back: %s", cycle, problem)
+            _restore(state, last_good)
+            break
+        last_good = _snapshot(state)
+        rho = radius_ratios(state.points[state.tets])
+        record = CycleRecord(
+            cycle=cycle,
+            moved=smooth.moved,
+            illegal=smooth.illegal,
+            fallback=smooth.fallback,
+            kept=smooth.kept,
+            guarded=smooth.guarded,
+            flips=n_flips,
+            quality_flips=q_flips,
+            optimized=optimized,
+            seconds=time.perf_counter() - t0,
+            rho_min=float(rho.min()),
+            rho_mean=float(rho.mean()),
+            below=int(np.count_nonzero(rho < opts.threshold)),
+            threshold=opts.threshold,
+        )
+        history.append(record)
+        if on_cycle is not None:
+            on_cycle(record)
+        key = (record.rho_min, record.rho_mean)
+        if key >= best_key:
+            best, best_key = _snapshot(state), key
+        if opts.tol > 0 and abs(record.rho_mean - prev_mean) < opts.tol:
+            stop_reason = "converged"
+            break
+        prev_mean = record.rho_mean
+    if opts.quality_phase and not rolled_back:
+        _polish(state, movable, opts)
+        if _cheap_check(state, n_locked):
+            _restore(state, last_good)
+    final = _to_mesh(mesh, state)
+    final_rho = radius_ratios(final.points[final.tets])
+    if float(final_rho.min()) < before.radius_ratio_min:
+        if opts.quality_phase:
+            # never return a mesh whose worst tet is worse than the input's
+            _restore(state, best)
+            final = _to_mesh(mesh, state)
+            stop_reason += "; returned the cycle with the best minimum"
+        else:
+            # the paper's method alone is reported as it is: ODT + Delaunay is
+            # blind to slivers and can lower the worst tet
+            stop_reason += "; the minimum quality dropped (paper's method alone)"
+    problems = violations(mesh, final)
+    if problems:
+        rolled_back.extend(problems)
+        stop_reason = "invariant violated; returned the input unchanged"
+        logger.error("invariants violated, returning the input: %s", problems)
+        final = mesh
+    after = summarize(final, threshold=opts.threshold)
+    return ImproveResult(
+        mesh=final,
+        before=before,
+        after=after,
+        history=history,
+        stop_reason=stop_reason,
+        seconds=time.perf_counter() - start,
+        rolled_back=rolled_back,
+    )
+
+
+def _quality_round(
+    state: _State, movable: BoolArray, opts: ImproveOptions, *, full: bool
+) -> tuple[int, int]:
+    """Quality flips, then optimise the worst tets' vertices, then flips again."""
+    q_name, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
+    measure = METRICS[q_name]
+    flips = 0
+    if full:
+        flips += state.flipped(
+            flip_to_quality(
+                state.points, state.tets, state.locked,
+                neighbors=state.neighbors, metric=flip_metric,
+            )
+        )
+    q = measure(state.points[state.tets])
+    limit = max(opts.worst_floor, float(np.quantile(q, opts.worst_fraction)))
+    bad = q < limit
+    vs = np.unique(state.tets[bad])
+    vs = vs[movable[vs]]
+    # worst first: each vertex's key is the worst quality among its tets
+    worst = np.full(len(state.points), np.inf)
+    np.minimum.at(worst, state.tets[bad].reshape(-1), np.repeat(q[bad], 4))
+    vs = vs[np.argsort(worst[vs], kind="stable")]
+    opt = optimize_vertices(state.points, state.tets, vs, metric=opt_metric)
+    state.points = opt.points
+    candidates = measure(state.points[state.tets]) < limit
+    flips += state.flipped(
+        flip_to_quality(
+            state.points, state.tets, state.locked, neighbors=state.neighbors,
+            metric=flip_metric, candidate_mask=candidates,
+        )
+    )
+    return flips, opt.moved
+
+
+def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
+    """Final rounds: raise each star's total quality, then fix the worst again."""
+    q_name, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
+    measure = METRICS[q_name]
+    free_idx = np.flatnonzero(movable)
+    for _ in range(opts.polish_rounds):
+        floor = float(measure(state.points[state.tets]).min())
+        res = smooth_mean_quality(
+            state.points, state.tets, free_idx, metric=opt_metric, floor=max(floor, 0.0)
+        )
+        state.points = res.points
+        state.flipped(
+            flip_to_quality(
+                state.points, state.tets, state.locked,
+                neighbors=state.neighbors, metric=flip_metric,
+            )
+        )
+        _quality_round(state, movable, opts, full=False)
+
+
+def _cheap_check(state: _State, n_locked: int) -> str:
+    """The per-cycle check: no flat or inverted tet, every locked face still there."""
+    tp = state.points[state.tets]
+    vol = np.linalg.det(tp[:, 1:] - tp[:, :1])
+    if not (vol > 0).all():
+        return f"{int(np.count_nonzero(vol <= 0))} inverted or flat tets"
+    if int(state.locked.sum()) != n_locked:
+        return f"locked faces changed: {n_locked} -> {int(state.locked.sum())}"
+    return ""
+
+
+def _snapshot(state: _State) -> _State:
+    return _State(
+        state.points.copy(), state.tets.copy(), state.locked.copy(),
+        state.neighbors.copy(), state.parent.copy(),
+    )
+
+
+def _restore(state: _State, saved: _State) -> None:
+    state.points, state.tets = saved.points.copy(), saved.tets.copy()
+    state.locked, state.neighbors = saved.locked.copy(), saved.neighbors.copy()
+    state.parent = saved.parent.copy()
+
+
+def _to_mesh(mesh: TetMesh, state: _State) -> TetMesh:
+    return mesh.with_points(state.points).with_tets(state.tets, state.parent)
+
+
+def _key(points: FloatArray, tets: IndexArray) -> tuple[float, float]:
+    rho = radius_ratios(points[tets])
+    return float(rho.min()), float(rho.mean())

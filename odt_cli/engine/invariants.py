@@ -1,0 +1,76 @@
+"""The checks every cycle of ``improve`` must pass.
+
+A mesh that fails one is never written: ``improve`` rolls back to the last mesh
+that passed and says so.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .mesh import TetMesh
+from .quality import signed_volumes
+from .topology import TET_EDGES, face_keys
+
+VOLUME_RTOL = 1e-9
+
+
+def volume_floor(tet_points: np.ndarray) -> np.ndarray:
+    """Per-tet volume below which a tet counts as flat: 1e-12 of longest edge cubed."""
+    d = tet_points[:, TET_EDGES[:, 1]] - tet_points[:, TET_EDGES[:, 0]]
+    return 1e-12 * np.einsum("mei,mei->me", d, d).max(axis=1) ** 1.5
+
+
+def violations(
+    before: TetMesh, after: TetMesh, *, rtol: float = VOLUME_RTOL
+) -> list[str]:
+    """Return what ``after`` breaks of the invariants relative to ``before``.
+
+    Checked: same vertex count; constrained vertices (on the boundary, interfaces
+    or embedded faces) not moved; no inverted tet and no more flat tets than
+    before; every constrained face of ``before`` still a face, with the same
+    number of constrained faces; total and per-region volume within ``rtol``;
+    every face used by at most two tets.
+
+    Returns
+    -------
+    problems : list of str
+        Empty when every invariant holds.
+    """
+    problems: list[str] = []
+    if after.n_points != before.n_points:
+        problems.append(f"vertex count changed: {before.n_points} -> {after.n_points}")
+        return problems
+    fixed = ~before.free_vertex_mask
+    if not np.array_equal(after.points[fixed], before.points[fixed]):
+        n_moved = int(
+            np.count_nonzero((after.points[fixed] != before.points[fixed]).any(axis=1))
+        )
+        problems.append(f"{n_moved} constrained vertices moved")
+    tp_after = after.points[after.tets]
+    vol_after = signed_volumes(tp_after)
+    tp_before = before.points[before.tets]
+    vol_before = signed_volumes(tp_before)
+    if (vol_after < 0).any():
+        problems.append(f"{int(np.count_nonzero(vol_after < 0))} inverted tets")
+    flat_after = int(np.count_nonzero(vol_after <= volume_floor(tp_after)))
+    flat_before = int(np.count_nonzero(vol_before <= volume_floor(tp_before)))
+    if flat_after > flat_before:
+        problems.append(f"flat tets increased: {flat_before} -> {flat_after}")
+    cb, ca = before.constrained_faces, after.constrained_faces
+    if len(cb) != len(ca) or not np.array_equal(cb, ca):
+        kb = face_keys(cb, before.n_points)
+        ka = face_keys(ca, after.n_points)
+        lost = int(np.count_nonzero(~np.isin(kb, ka)))
+        added = int(np.count_nonzero(~np.isin(ka, kb)))
+        problems.append(f"constrained faces changed: {lost} lost, {added} new")
+    total_b, total_a = np.abs(vol_before).sum(), np.abs(vol_after).sum()
+    if abs(total_a - total_b) > rtol * total_b:
+        problems.append(f"total volume changed: {total_b:.12g} -> {total_a:.12g}")
+    n_reg = int(max(before.regions.max(), after.regions.max())) + 1
+    reg_b = np.bincount(before.regions, weights=np.abs(vol_before), minlength=n_reg)
+    reg_a = np.bincount(after.regions, weights=np.abs(vol_after), minlength=n_reg)
+    bad = np.abs(reg_a - reg_b) > rtol * np.maximum(reg_b, total_b * 1e-12)
+    if bad.any():
+        problems.append(f"volume of regions {np.flatnonzero(bad).tolist()[:5]} changed")
+    return problems

@@ -1,0 +1,150 @@
+"""Compiled (numba) per-tet helpers shared by the engine's kernels.
+
+Each works on one tet given by four point indices, so kernels can evaluate a star
+without allocating; the vectorised numpy versions in :mod:`quality` are the
+reference they are tested against.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, inline="always")
+def corner_volume6(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Six times the signed volume of (p0, p1, p2, p3)."""
+    ax, ay, az = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    bx, by, bz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+    cx, cy, cz = p3[0] - p0[0], p3[1] - p0[1], p3[2] - p0[2]
+    return ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+
+
+@numba.njit(cache=True)
+def corner_radius_ratio(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """``rho = 3 D^2 / (S |N|)`` as in :func:`quality.radius_ratios`; 0 if flat."""
+    ax, ay, az = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    bx, by, bz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+    cx, cy, cz = p3[0] - p0[0], p3[1] - p0[1], p3[2] - p0[2]
+    bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+    cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
+    abx, aby, abz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    d = ax * bcx + ay * bcy + az * bcz
+    la, lb, lc = ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz, cx * cx + cy * cy + cz * cz
+    nx = la * bcx + lb * cax + lc * abx
+    ny = la * bcy + lb * cay + lc * aby
+    nz = la * bcz + lb * caz + lc * abz
+    # face areas (doubled): the three at p0 are |ab|, |bc|, |ca|; the far one from p1
+    ux, uy, uz = p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]
+    vx, vy, vz = p3[0] - p1[0], p3[1] - p1[1], p3[2] - p1[2]
+    fx, fy, fz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    s = 0.5 * (
+        np.sqrt(abx * abx + aby * aby + abz * abz)
+        + np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)
+        + np.sqrt(cax * cax + cay * cay + caz * caz)
+        + np.sqrt(fx * fx + fy * fy + fz * fz)
+    )
+    denom = s * np.sqrt(nx * nx + ny * ny + nz * nz)
+    if denom <= 0.0:
+        return 0.0
+    rho = 3.0 * d * d / denom
+    return min(rho, 1.0)
+
+
+@numba.njit(cache=True, inline="always")
+def longest_edge2(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Square of the longest edge."""
+    best = 0.0
+    for a, b in ((p0, p1), (p0, p2), (p0, p3), (p1, p2), (p1, p3), (p2, p3)):
+        d = (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
+        if d > best:
+            best = d
+    return best
+
+
+@numba.njit(cache=True)
+def corner_min_sine(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Smallest sine of the six dihedral angles over that of the regular tet.
+
+    ``sin(theta_e) = 3 |V| l_e / (2 A_i A_j)`` for edge e shared by faces i, j;
+    1 for the regular tet, 0 for a flat one.  Signed: negative when inverted.
+    """
+    vol6 = corner_volume6(p0, p1, p2, p3)
+    pts = (p0, p1, p2, p3)
+    # doubled face areas, face k omits vertex k
+    areas = np.empty(4)
+    for k in range(4):
+        if k == 0:
+            a, b, c = p1, p2, p3
+        elif k == 1:
+            a, b, c = p0, p2, p3
+        elif k == 2:
+            a, b, c = p0, p1, p3
+        else:
+            a, b, c = p0, p1, p2
+        ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+        areas[k] = np.sqrt(cx * cx + cy * cy + cz * cz)
+    best = np.inf
+    for i in range(4):
+        for j in range(i + 1, 4):
+            # edge e = the two vertices other than i and j, shared by faces i and j
+            a, b = -1, -1
+            for k in range(4):
+                if k != i and k != j:
+                    if a < 0:
+                        a = k
+                    else:
+                        b = k
+            pa, pb = pts[a], pts[b]
+            le = np.sqrt((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2)
+            denom = areas[i] * areas[j]
+            if denom <= 0.0:
+                return 0.0
+            # V = vol6 / 6, A = areas / 2: sin = 3 V l / (2 A_i A_j) = vol6 l / denom
+            s = abs(vol6) * le / denom
+            if s < best:
+                best = s
+    best /= 2.0 * np.sqrt(2.0) / 3.0
+    return best if vol6 > 0 else -best
+
+
+@numba.njit(cache=True)
+def corner_mean_ratio(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """``12 (3 V)^(2/3) / sum l^2``, signed: negative when inverted."""
+    vol = corner_volume6(p0, p1, p2, p3) / 6.0
+    l2 = 0.0
+    for a, b in ((p0, p1), (p0, p2), (p0, p3), (p1, p2), (p1, p3), (p2, p3)):
+        l2 += (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
+    if l2 <= 0.0:
+        return 0.0
+    q = 12.0 * np.cbrt(3.0 * abs(vol)) ** 2 / l2
+    return q if vol > 0 else -q
+
+
+@numba.njit(cache=True)
+def corner_quality(
+    metric: int, p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Quality by metric id (see ``METRIC_IDS``), negative when inverted."""
+    if metric == 1:
+        return corner_min_sine(p0, p1, p2, p3)
+    if metric == 2:
+        return corner_mean_ratio(p0, p1, p2, p3)
+    q = corner_radius_ratio(p0, p1, p2, p3)
+    return q if corner_volume6(p0, p1, p2, p3) > 0 else -q
+
+
+# Metric names as the CLI spells them, to the ids the kernels take.
+METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2}

@@ -1,0 +1,534 @@
+"""ODT vertex smoothing: the paper's formula (5) with the legality check of step 2.
+
+For a free vertex ``x_i`` with star ``Omega_i`` (the tets around it) formula (5) is
+
+    x_i* = x_i - 1 / (2 |Omega_i|) * sum_j grad_{x_i}|T_j| * sum_{k in T_j, k != i} |x_i - x_k|^2
+
+(Alliez et al. 2005; Chen & Xu 2004): the minimiser of the local ODT energy (4)
+when the star's outer faces stay put.  Everything is vectorised over the stars of a
+batch of vertices with ``np.bincount`` scatter-adds.
+
+Moves are applied in a sweep by default: a compiled loop visits the free vertices
+one after the other and moves each at once (Gauss-Seidel, the paper's "point by
+point"), so each vertex's legality check sees the current positions of its
+neighbours and is exact.  ``mode="jacobi"`` computes every target from the old
+positions with vectorised scatter-adds, moves all legal ones together and then
+undoes moves until no tet is inverted (neighbours moved together can invert a tet
+that each alone would not).  Vertices where formula (5) is illegal go to the
+constrained fallback in colour classes (no two of a class share a tet), so each
+class is an exact, independent batch.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from .kernels import corner_radius_ratio, corner_volume6, longest_edge2
+from .quality import radius_ratios
+from .topology import TET_EDGES, TET_FACES, vertex_tets
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+logger = logging.getLogger(__name__)
+
+# Edges of TET_EDGES that touch local vertex v, for s_v = sum |x_v - x_k|^2.
+_VERTEX_EDGES = np.array([[0, 1, 2], [0, 3, 4], [1, 3, 5], [2, 4, 5]])
+
+# A move is legal when every tet of the star keeps at least this fraction of the
+# cube of its longest edge as volume (scale-free "strictly positive").
+VOLUME_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class StarEntries:
+    """The (tet, local slot) pairs of the stars of a batch of vertices.
+
+    ``vertex_pos[e]`` is the position of the centre vertex in the batch.
+    """
+
+    tet_idx: IndexArray
+    slot: IndexArray
+    vertex_pos: IndexArray
+
+
+def star_entries(
+    indptr: IndexArray, indices: IndexArray, tets: IndexArray, vertex_idx: IndexArray
+) -> StarEntries:
+    """Gather the star entries of ``vertex_idx`` from a ``vertex_tets`` CSR pair."""
+    starts = indptr[vertex_idx]
+    counts = indptr[vertex_idx + 1] - starts
+    total = int(counts.sum())
+    vertex_pos = np.repeat(np.arange(len(vertex_idx), dtype=np.int64), counts)
+    offsets = np.arange(total, dtype=np.int64) - np.repeat(
+        np.cumsum(counts) - counts, counts
+    )
+    tet_idx = indices[np.repeat(starts, counts) + offsets]
+    centre = vertex_idx[vertex_pos]
+    slot = np.argmax(tets[tet_idx] == centre[:, None], axis=1).astype(np.int64)
+    return StarEntries(tet_idx, slot, vertex_pos)
+
+
+def _volume_gradients(tet_points: FloatArray) -> FloatArray:
+    """(m, 4, 3): gradient of the signed volume with respect to each corner.
+
+    Moving a corner away from its opposite face increases the volume at the rate of
+    a third of that face's area, so the gradient is minus one sixth of the face's
+    outward normal of length twice its area.
+    """
+    f = tet_points[:, TET_FACES]
+    return -np.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0]) / 6.0
+
+
+def _edge_sums(tet_points: FloatArray) -> FloatArray:
+    """(m, 4): ``s_v = sum over the other corners k of |x_v - x_k|^2``."""
+    d = tet_points[:, TET_EDGES[:, 1]] - tet_points[:, TET_EDGES[:, 0]]
+    l2 = np.einsum("mei,mei->me", d, d)
+    return l2[:, _VERTEX_EDGES].sum(axis=2)
+
+
+def odt_targets(
+    points: FloatArray, tets: IndexArray, vertex_idx: IndexArray, entries: StarEntries
+) -> FloatArray:
+    """Return formula (5)'s position ``x*`` of every vertex of ``vertex_idx``.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+    vertex_idx : (p,) int64
+    entries : StarEntries
+        From :func:`star_entries` for ``vertex_idx``.
+
+    Returns
+    -------
+    targets : (p, 3) float64
+    """
+    tp = points[tets[entries.tet_idx]]
+    e = np.arange(len(entries.tet_idx))
+    grad = _volume_gradients(tp)[e, entries.slot]
+    s = _edge_sums(tp)[e, entries.slot]
+    vol = np.linalg.det(tp[:, 1:] - tp[:, :1]) / 6.0
+    p = len(vertex_idx)
+    omega = np.bincount(entries.vertex_pos, weights=vol, minlength=p)
+    weighted = grad * s[:, None]
+    g = np.stack(
+        [
+            np.bincount(entries.vertex_pos, weights=weighted[:, c], minlength=p)
+            for c in range(3)
+        ],
+        axis=1,
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        targets = points[vertex_idx] - g / (2.0 * omega[:, None])
+    bad = ~(omega > 0) | ~np.isfinite(targets).all(axis=1)
+    targets[bad] = points[vertex_idx][bad]
+    return targets
+
+
+def container_mask(
+    points: FloatArray, tets: IndexArray, entries: StarEntries, targets: FloatArray
+) -> BoolArray:
+    """Step 2's cheap test: is each target inside its star's bounding box?
+
+    A target outside the box of its star is outside the star, so some tet would
+    invert; inside the box the signed volumes decide.
+    """
+    p = len(targets)
+    corners = points[tets[entries.tet_idx]]  # (E, 4, 3)
+    lo = np.full((p, 3), np.inf)
+    hi = np.full((p, 3), -np.inf)
+    np.minimum.at(lo, entries.vertex_pos, corners.min(axis=1))
+    np.maximum.at(hi, entries.vertex_pos, corners.max(axis=1))
+    return ((targets >= lo) & (targets <= hi)).all(axis=1)
+
+
+@dataclass(frozen=True)
+class MoveCheck:
+    """Per vertex of a batch: would the move be legal, and the star quality."""
+
+    legal: BoolArray
+    min_quality_before: FloatArray
+    min_quality_after: FloatArray
+
+
+def check_moves(
+    points: FloatArray,
+    tets: IndexArray,
+    entries: StarEntries,
+    targets: FloatArray,
+    *,
+    quality: Callable[[FloatArray], FloatArray] = radius_ratios,
+) -> MoveCheck:
+    """Signed volumes and quality of every star tet with its centre at the target."""
+    p = len(targets)
+    e = np.arange(len(entries.tet_idx))
+    before = points[tets[entries.tet_idx]]
+    after = before.copy()
+    after[e, entries.slot] = targets[entries.vertex_pos]
+    vol = np.linalg.det(after[:, 1:] - after[:, :1]) / 6.0
+    d = before[:, TET_EDGES[:, 1]] - before[:, TET_EDGES[:, 0]]
+    scale = np.einsum("mei,mei->me", d, d).max(axis=1) ** 1.5
+    ok = vol > VOLUME_EPS * scale
+    legal = np.bincount(entries.vertex_pos, weights=~ok, minlength=p) == 0
+    q_before = np.full(p, np.inf)
+    q_after = np.full(p, np.inf)
+    np.minimum.at(q_before, entries.vertex_pos, quality(before))
+    np.minimum.at(q_after, entries.vertex_pos, np.where(ok, quality(after), -1.0))
+    return MoveCheck(legal, q_before, q_after)
+
+
+@numba.njit(cache=True)
+def _greedy_colors(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    tets: np.ndarray,
+    vertex_idx: np.ndarray,
+    n: int,
+) -> np.ndarray:  # pragma: no cover - compiled
+    colors = np.full(n, -1, dtype=np.int64)
+    mark = np.full(4096, -1, dtype=np.int64)
+    for v in vertex_idx:
+        for j in range(indptr[v], indptr[v + 1]):
+            t = indices[j]
+            for k in range(4):
+                c = colors[tets[t, k]]
+                if c >= 0 and c < 4096:
+                    mark[c] = v
+        c = 0
+        while c < 4096 and mark[c] == v:
+            c += 1
+        colors[v] = c
+    return colors
+
+
+def color_classes(
+    tets: IndexArray, n_points: int, vertex_idx: IndexArray
+) -> list[IndexArray]:
+    """Split ``vertex_idx`` into classes of which no two members share a tet."""
+    indptr, indices = vertex_tets(tets, n_points)
+    colors = _greedy_colors(
+        indptr, indices, tets, vertex_idx.astype(np.int64), n_points
+    )
+    c = colors[vertex_idx]
+    order = np.argsort(c, kind="stable")
+    splits = np.flatnonzero(np.diff(c[order])) + 1
+    return [vertex_idx[o] for o in np.split(order, splits)]
+
+
+# Outcome codes of the compiled sweep, per vertex.
+_MOVED, _ILLEGAL, _GUARDED, _STAYED = 0, 1, 2, 3
+
+
+@numba.njit(cache=True)
+def _sweep_kernel(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    vertex_idx: np.ndarray,
+    use_guard: bool,
+    guard: float,
+    outcome: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Gauss-Seidel sweep: formula (5), container test, volumes, optional guard.
+
+    ``points`` is updated in place vertex after vertex, so each vertex sees the
+    new positions of those before it.
+    """
+    x_new = np.empty(3)
+    for pos in range(len(vertex_idx)):
+        v = vertex_idx[pos]
+        start, stop = indptr[v], indptr[v + 1]
+        omega = 0.0
+        gx = gy = gz = 0.0
+        lo0 = lo1 = lo2 = np.inf
+        hi0 = hi1 = hi2 = -np.inf
+        for j in range(start, stop):
+            t = indices[j]
+            # rotate the tet so v comes first, keeping orientation
+            k = 0
+            while tets[t, k] != v:
+                k += 1
+            a, b, c = _others(tets, t, k)
+            pv, pa, pb, pc = points[v], points[a], points[b], points[c]
+            vol = corner_volume6(pv, pa, pb, pc) / 6.0
+            omega += vol
+            # grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
+            ux, uy, uz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
+            wx, wy, wz = pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]
+            nx = (uz * wy - uy * wz) / 6.0
+            ny = (ux * wz - uz * wx) / 6.0
+            nz = (uy * wx - ux * wy) / 6.0
+            s = 0.0
+            for q in (pa, pb, pc):
+                s += (pv[0] - q[0]) ** 2 + (pv[1] - q[1]) ** 2 + (pv[2] - q[2]) ** 2
+                lo0, hi0 = min(lo0, q[0]), max(hi0, q[0])
+                lo1, hi1 = min(lo1, q[1]), max(hi1, q[1])
+                lo2, hi2 = min(lo2, q[2]), max(hi2, q[2])
+            gx += nx * s
+            gy += ny * s
+            gz += nz * s
+        if not omega > 0.0:
+            outcome[pos] = _STAYED
+            continue
+        x_new[0] = points[v, 0] - gx / (2.0 * omega)
+        x_new[1] = points[v, 1] - gy / (2.0 * omega)
+        x_new[2] = points[v, 2] - gz / (2.0 * omega)
+        # step 2a: the container (bounding box of the star's outer vertices)
+        if not (
+            lo0 <= x_new[0] <= hi0 and lo1 <= x_new[1] <= hi1 and lo2 <= x_new[2] <= hi2
+        ):
+            outcome[pos] = _ILLEGAL
+            continue
+        # step 2b: signed volumes at x*, and the guard on the star's worst quality
+        legal = True
+        q_before = np.inf
+        q_after = np.inf
+        for j in range(start, stop):
+            t = indices[j]
+            k = 0
+            while tets[t, k] != v:
+                k += 1
+            a, b, c = _others(tets, t, k)
+            pa, pb, pc = points[a], points[b], points[c]
+            vol6 = corner_volume6(x_new, pa, pb, pc)
+            if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
+                legal = False
+                break
+            if use_guard:
+                q_before = min(q_before, corner_radius_ratio(points[v], pa, pb, pc))
+                q_after = min(q_after, corner_radius_ratio(x_new, pa, pb, pc))
+        if not legal:
+            outcome[pos] = _ILLEGAL
+            continue
+        if use_guard and q_after < min(q_before, guard):
+            outcome[pos] = _GUARDED
+            continue
+        points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
+        outcome[pos] = _MOVED
+
+
+@numba.njit(cache=True, inline="always")
+def _others(tets: np.ndarray, t: int, k: int) -> tuple[int, int, int]:  # pragma: no cover
+    """The other three corners of tet t, ordered so (v, a, b, c) is positive."""
+    if k == 0:
+        return tets[t, 1], tets[t, 2], tets[t, 3]
+    if k == 1:
+        return tets[t, 0], tets[t, 3], tets[t, 2]
+    if k == 2:
+        return tets[t, 0], tets[t, 1], tets[t, 3]
+    return tets[t, 0], tets[t, 2], tets[t, 1]
+
+
+@dataclass(frozen=True)
+class SmoothResult:
+    """What one smoothing pass did.
+
+    Attributes
+    ----------
+    points : (n, 3) float64
+        The new coordinates (only free vertices differ).
+    moved : int
+        Vertices that moved (formula (5) or fallback).
+    illegal : int
+        Vertices whose formula-(5) position would make an illegal element.
+    fallback : int
+        Illegal vertices that the constrained optimisation placed.
+    kept : int
+        Illegal vertices left where they were.
+    guarded : int
+        Legal moves refused because they would lower the star's minimum quality
+        below ``min_quality`` (0 when the guard is off).
+    """
+
+    points: FloatArray
+    moved: int
+    illegal: int
+    fallback: int
+    kept: int
+    guarded: int
+
+
+def smooth_odt(
+    points: FloatArray,
+    tets: IndexArray,
+    movable_mask: BoolArray,
+    *,
+    mode: str = "sweep",
+    fallback: str = "chaos-bfgs",
+    min_quality: float | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> SmoothResult:
+    """Move every movable vertex to its ODT position (5), legally.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+        Positively oriented.
+    movable_mask : (n,) bool
+        Vertices that may move (interior, off every constrained face).
+    mode : {"sweep", "jacobi"}
+        A compiled Gauss-Seidel sweep (exact legality), or all at once with undo.
+    fallback : {"chaos-bfgs", "reject"}
+        What to do where formula (5) is illegal: the paper's constrained model
+        (eqs. 8-11, chaos search then BFGS) or its "simplest strategy", staying put.
+    min_quality : float, optional
+        Guard: refuse a move that leaves the star's minimum radius ratio below
+        both its old value and ``min_quality``.  ``None`` accepts every legal move,
+        as the paper does.
+    rng : numpy Generator, int or None
+        Seeds the chaos search.
+
+    Returns
+    -------
+    SmoothResult
+    """
+    if mode not in ("sweep", "jacobi"):
+        raise ValueError(f"mode must be 'sweep' or 'jacobi', got {mode!r}")
+    if fallback not in ("chaos-bfgs", "reject"):
+        raise ValueError(f"fallback must be 'chaos-bfgs' or 'reject', got {fallback!r}")
+    gen = np.random.default_rng(rng)
+    pts = np.array(points, dtype=np.float64)
+    vertex_idx = np.flatnonzero(movable_mask).astype(np.int64)
+    totals = np.zeros(5, dtype=np.int64)
+    if len(vertex_idx) == 0:
+        return SmoothResult(pts, 0, 0, 0, 0, 0)
+    indptr, indices = vertex_tets(tets, len(pts))
+    if mode == "sweep":
+        outcome = np.empty(len(vertex_idx), dtype=np.int8)
+        _sweep_kernel(
+            pts, tets, indptr, indices, vertex_idx,
+            min_quality is not None, min_quality or 0.0, outcome,
+        )
+        illegal_idx = vertex_idx[outcome == _ILLEGAL]
+        totals[0] = np.count_nonzero(outcome == _MOVED)
+        totals[1] = len(illegal_idx)
+        totals[4] = np.count_nonzero(outcome == _GUARDED)
+        if len(illegal_idx) and fallback == "chaos-bfgs":
+            # illegal vertices may be neighbours: place one colour class at a time
+            for batch in color_classes(tets, len(pts), illegal_idx):
+                pts, placed = _place_by_fallback(
+                    pts, tets, indptr, indices, batch, min_quality, gen
+                )
+                totals[2] += placed
+        totals[0] += totals[2]
+        totals[3] = totals[1] - totals[2]
+    else:
+        entries = star_entries(indptr, indices, tets, vertex_idx)
+        new, counts = _move_batch(
+            pts, tets, indptr, indices, vertex_idx, entries, fallback, min_quality, gen
+        )
+        new = _undo_inversions(pts, new, tets, vertex_idx)
+        counts[0] = int(np.count_nonzero((new[vertex_idx] != pts[vertex_idx]).any(axis=1)))
+        pts = new
+        totals += counts
+    moved, illegal, placed, kept, guarded = (int(x) for x in totals)
+    return SmoothResult(pts, moved, illegal, placed, kept, guarded)
+
+
+def _accept(check: MoveCheck, min_quality: float | None) -> BoolArray:
+    if min_quality is None:
+        return check.legal
+    no_worse = check.min_quality_after >= np.minimum(
+        check.min_quality_before, min_quality
+    )
+    return check.legal & no_worse
+
+
+def _move_batch(
+    pts: FloatArray,
+    tets: IndexArray,
+    indptr: IndexArray,
+    indices: IndexArray,
+    batch: IndexArray,
+    entries: StarEntries,
+    fallback: str,
+    min_quality: float | None,
+    gen: np.random.Generator,
+) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    targets = odt_targets(pts, tets, batch, entries)
+    inside = container_mask(pts, tets, entries, targets)
+    check = check_moves(pts, tets, entries, targets)
+    legal = inside & check.legal
+    accept = _accept(check, min_quality) & legal
+    guarded = int(np.count_nonzero(legal & ~accept))
+    new = pts.copy()
+    new[batch[accept]] = targets[accept]
+    illegal_pos = np.flatnonzero(~legal)
+    placed = 0
+    if len(illegal_pos) and fallback == "chaos-bfgs":
+        new, placed = _place_by_fallback(
+            new, tets, indptr, indices, batch[illegal_pos], min_quality, gen
+        )
+    moved = int(np.count_nonzero(accept)) + placed
+    illegal = len(illegal_pos)
+    counts = np.array(
+        [moved, illegal, placed, illegal - placed, guarded], dtype=np.int64
+    )
+    return new, counts
+
+
+def _place_by_fallback(
+    pts: FloatArray,
+    tets: IndexArray,
+    indptr: IndexArray,
+    indices: IndexArray,
+    batch: IndexArray,
+    min_quality: float | None,
+    gen: np.random.Generator,
+) -> tuple[FloatArray, int]:
+    """Solve the constrained model (8) for an independent set and apply what passes.
+
+    Every returned position is checked again (signed volumes, and the guard) against
+    the current coordinates before it is applied.
+    """
+    from .fallback import solve_fallback
+
+    res = solve_fallback(pts, tets, indptr, indices, batch, rng=gen)
+    ok_pos = np.flatnonzero(res.success_mask)
+    if len(ok_pos) == 0:
+        return pts, 0
+    sub = batch[ok_pos]
+    entries = star_entries(indptr, indices, tets, sub)
+    check = check_moves(pts, tets, entries, res.positions[ok_pos])
+    good = _accept(check, min_quality)
+    out = pts.copy()
+    out[sub[good]] = res.positions[ok_pos][good]
+    return out, int(np.count_nonzero(good))
+
+
+def _undo_inversions(
+    old: FloatArray, new: FloatArray, tets: IndexArray, batch: IndexArray
+) -> FloatArray:
+    """Undo simultaneous moves until no tet is inverted or flat (Jacobi mode).
+
+    Each move was legal with its neighbours fixed; moved together, neighbours can
+    still invert a shared tet.  Every round puts back the moved corners of the bad
+    tets; with all moves undone the old, valid mesh returns, so this terminates.
+    """
+    pts = new.copy()
+    moved = np.zeros(len(pts), dtype=bool)
+    moved[batch] = (new[batch] != old[batch]).any(axis=1)
+    while True:
+        tp = pts[tets]
+        vol = np.linalg.det(tp[:, 1:] - tp[:, :1]) / 6.0
+        d = tp[:, TET_EDGES[:, 1]] - tp[:, TET_EDGES[:, 0]]
+        scale = np.einsum("mei,mei->me", d, d).max(axis=1) ** 1.5
+        bad = vol <= VOLUME_EPS * scale
+        if not bad.any():
+            return pts
+        corners = tets[bad].reshape(-1)
+        corners = corners[moved[corners]]
+        if len(corners) == 0:  # bad tets that were bad before: nothing to undo
+            return pts
+        pts[corners] = old[corners]
+        moved[corners] = False

@@ -1,0 +1,360 @@
+"""Optimisation-based smoothing of the vertices of the worst tets.
+
+Beyond the paper: ODT smoothing raises the mean quality but ignores the worst
+element, so the vertices of the worst tets are moved to *maximise the minimum
+quality of their star*, a non-smooth problem.  Each step takes the tets of the
+star whose quality is within ``active_gap`` of the worst (the active set), finds
+the steepest ascent direction of their minimum (the min-norm point of the convex
+hull of their gradients, Gilbert's algorithm; Freitag & Ollivier-Gooch 1997),
+and line-searches along it, accepting only a strict gain of the star's minimum.
+Qualities are signed (negative when inverted), so every accepted move keeps the
+star valid.  Gradients are central differences of one tet's quality, cheap in a
+compiled kernel.
+
+References
+----------
+Freitag, L. A., Ollivier-Gooch, C. (1997). Tetrahedral mesh improvement using
+swapping and smoothing. IJNME 40, 3979-4002.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from .kernels import METRIC_IDS, corner_quality
+from .topology import vertex_tets
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    """New coordinates and how many vertices moved."""
+
+    points: FloatArray
+    moved: int
+
+
+@numba.njit(cache=True, inline="always")
+def _tet_quality_at(
+    points: np.ndarray, tets: np.ndarray, t: int, v: int, x: np.ndarray, metric: int
+) -> float:  # pragma: no cover - compiled
+    a, b, c, d = tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+    p0 = x if a == v else points[a]
+    p1 = x if b == v else points[b]
+    p2 = x if c == v else points[c]
+    p3 = x if d == v else points[d]
+    return corner_quality(metric, p0, p1, p2, p3)
+
+
+@numba.njit(cache=True)
+def _star_min(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indices: np.ndarray,
+    start: int,
+    stop: int,
+    v: int,
+    x: np.ndarray,
+    metric: int,
+    qual: np.ndarray,
+) -> float:  # pragma: no cover - compiled
+    worst = np.inf
+    for j in range(start, stop):
+        q = _tet_quality_at(points, tets, indices[j], v, x, metric)
+        qual[j - start] = q
+        if q < worst:
+            worst = q
+    return worst
+
+
+@numba.njit(cache=True)
+def _optimize_kernel(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    vertex_idx: np.ndarray,
+    metric: int,
+    max_steps: int,
+    active_gap: float,
+) -> int:  # pragma: no cover - compiled
+    moved = 0
+    max_star = 0
+    for v in vertex_idx:
+        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    qual = np.empty(max_star)
+    grads = np.empty((max_star, 3))
+    x = np.empty(3)
+    xt = np.empty(3)
+    for v in vertex_idx:
+        start, stop = indptr[v], indptr[v + 1]
+        if stop == start:
+            continue
+        x[:] = points[v]
+        # length scale: mean distance to the star's other corners
+        scale = 0.0
+        count = 0
+        for j in range(start, stop):
+            t = indices[j]
+            for k in range(4):
+                w = tets[t, k]
+                if w != v:
+                    scale += np.sqrt(
+                        (points[w, 0] - x[0]) ** 2
+                        + (points[w, 1] - x[1]) ** 2
+                        + (points[w, 2] - x[2]) ** 2
+                    )
+                    count += 1
+        scale /= count
+        fd = 1e-6 * scale
+        step = 0.05 * scale
+        q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
+        if q0 <= 0.0:
+            continue  # an inverted or flat star is not ours to repair here
+        improved_any = False
+        for _ in range(max_steps):
+            # gradients of the active tets (within active_gap of the worst)
+            n_act = 0
+            for j in range(start, stop):
+                if qual[j - start] <= q0 + active_gap:
+                    t = indices[j]
+                    for c in range(3):
+                        xt[:] = x
+                        xt[c] = x[c] + fd
+                        qp = _tet_quality_at(points, tets, t, v, xt, metric)
+                        xt[c] = x[c] - fd
+                        qm = _tet_quality_at(points, tets, t, v, xt, metric)
+                        grads[n_act, c] = (qp - qm) / (2.0 * fd)
+                    n_act += 1
+            # min-norm point of the convex hull of the gradients (Gilbert)
+            z0, z1, z2 = grads[0, 0], grads[0, 1], grads[0, 2]
+            for _it in range(50):
+                best_j = 0
+                best_dot = np.inf
+                for j in range(n_act):
+                    dot = z0 * grads[j, 0] + z1 * grads[j, 1] + z2 * grads[j, 2]
+                    if dot < best_dot:
+                        best_dot, best_j = dot, j
+                zz = z0 * z0 + z1 * z1 + z2 * z2
+                if zz - best_dot <= 1e-12 * zz:
+                    break
+                d0 = grads[best_j, 0] - z0
+                d1 = grads[best_j, 1] - z1
+                d2 = grads[best_j, 2] - z2
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                if dd <= 0.0:
+                    break
+                lam = min(max((zz - best_dot) / dd, 0.0), 1.0)
+                z0, z1, z2 = z0 + lam * d0, z1 + lam * d1, z2 + lam * d2
+            norm = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+            if norm * scale < 1e-9:
+                break  # stationary: no direction raises every active tet
+            z0, z1, z2 = z0 / norm, z1 / norm, z2 / norm
+            # backtracking line search on the star's minimum
+            accepted = False
+            trial = step
+            while trial > 1e-5 * scale:
+                xt[0] = x[0] + trial * z0
+                xt[1] = x[1] + trial * z1
+                xt[2] = x[2] + trial * z2
+                qn = _star_min(points, tets, indices, start, stop, v, xt, metric, qual)
+                if qn > q0 + 1e-12:
+                    x[:] = xt
+                    q0 = qn
+                    accepted = True
+                    break
+                trial *= 0.5
+            if not accepted:
+                break
+            improved_any = True
+            step = min(2.0 * trial, 0.2 * scale)
+            # qual must hold the accepted position's values for the next active set
+            q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
+        if improved_any:
+            points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
+            moved += 1
+    return moved
+
+
+def optimize_vertices(
+    points: FloatArray,
+    tets: IndexArray,
+    vertex_idx: IndexArray,
+    *,
+    metric: str = "radius_ratio",
+    max_steps: int = 20,
+    active_gap: float = 0.02,
+) -> OptimizeResult:
+    """Move each listed vertex to raise the minimum quality of its star.
+
+    Vertices are visited in the given order (Gauss-Seidel); each move strictly
+    raises its star's minimum quality, so no tet inverts and the mesh's minimum
+    never drops.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+        Positively oriented.
+    vertex_idx : (p,) int64
+        Free vertices to optimise, e.g. those of the worst tets.
+    metric : {"radius_ratio", "dihedral", "mean_ratio"}
+        What to maximise ("dihedral" is the smallest dihedral sine).
+    max_steps : int
+        Ascent steps per vertex.
+    active_gap : float
+        Tets within this of the star's worst quality form the active set.
+
+    Returns
+    -------
+    OptimizeResult
+    """
+    if metric not in METRIC_IDS:
+        raise ValueError(f"metric must be one of {sorted(METRIC_IDS)}, got {metric!r}")
+    pts = np.array(points, dtype=np.float64)
+    if len(vertex_idx) == 0:
+        return OptimizeResult(pts, 0)
+    indptr, indices = vertex_tets(tets, len(pts))
+    moved = _optimize_kernel(
+        pts,
+        np.ascontiguousarray(tets, dtype=np.int64),
+        indptr,
+        indices,
+        np.asarray(vertex_idx, dtype=np.int64),
+        METRIC_IDS[metric],
+        max_steps,
+        active_gap,
+    )
+    return OptimizeResult(pts, int(moved))
+
+
+@numba.njit(cache=True)
+def _star_sum(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indices: np.ndarray,
+    start: int,
+    stop: int,
+    v: int,
+    x: np.ndarray,
+    metric: int,
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    total = 0.0
+    worst = np.inf
+    for j in range(start, stop):
+        q = _tet_quality_at(points, tets, indices[j], v, x, metric)
+        total += q
+        if q < worst:
+            worst = q
+    return total, worst
+
+
+@numba.njit(cache=True)
+def _mean_kernel(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    vertex_idx: np.ndarray,
+    metric: int,
+    max_steps: int,
+    floor: float,
+) -> int:  # pragma: no cover - compiled
+    """Gradient ascent of the star's total quality, keeping its minimum >= floor."""
+    moved = 0
+    x = np.empty(3)
+    xt = np.empty(3)
+    g = np.empty(3)
+    for v in vertex_idx:
+        start, stop = indptr[v], indptr[v + 1]
+        if stop == start:
+            continue
+        x[:] = points[v]
+        scale = 0.0
+        count = 0
+        for j in range(start, stop):
+            t = indices[j]
+            for k in range(4):
+                w = tets[t, k]
+                if w != v:
+                    scale += np.sqrt(
+                        (points[w, 0] - x[0]) ** 2
+                        + (points[w, 1] - x[1]) ** 2
+                        + (points[w, 2] - x[2]) ** 2
+                    )
+                    count += 1
+        scale /= count
+        fd = 1e-6 * scale
+        s0, w0 = _star_sum(points, tets, indices, start, stop, v, x, metric)
+        if w0 <= 0.0:
+            continue
+        limit = min(w0, floor)
+        step = 0.05 * scale
+        improved = False
+        for _ in range(max_steps):
+            for c in range(3):
+                xt[:] = x
+                xt[c] = x[c] + fd
+                sp, _w = _star_sum(points, tets, indices, start, stop, v, xt, metric)
+                xt[c] = x[c] - fd
+                sm, _w = _star_sum(points, tets, indices, start, stop, v, xt, metric)
+                g[c] = (sp - sm) / (2.0 * fd)
+            norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
+            if norm * scale < 1e-9:
+                break
+            trial = step
+            accepted = False
+            while trial > 1e-4 * scale:
+                for c in range(3):
+                    xt[c] = x[c] + trial * g[c] / norm
+                sn, wn = _star_sum(points, tets, indices, start, stop, v, xt, metric)
+                if sn > s0 + 1e-12 and wn >= limit:
+                    x[:] = xt
+                    s0 = sn
+                    accepted = True
+                    break
+                trial *= 0.5
+            if not accepted:
+                break
+            improved = True
+            step = min(2.0 * trial, 0.2 * scale)
+        if improved:
+            points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
+            moved += 1
+    return moved
+
+
+def smooth_mean_quality(
+    points: FloatArray,
+    tets: IndexArray,
+    vertex_idx: IndexArray,
+    *,
+    metric: str = "radius_ratio",
+    max_steps: int = 5,
+    floor: float = 0.3,
+) -> OptimizeResult:
+    """Move each listed vertex to raise the total quality of its star.
+
+    A step is taken only if the star's minimum stays at least ``min(old, floor)``.
+    """
+    pts = np.array(points, dtype=np.float64)
+    if len(vertex_idx) == 0:
+        return OptimizeResult(pts, 0)
+    indptr, indices = vertex_tets(tets, len(pts))
+    moved = _mean_kernel(
+        pts,
+        np.ascontiguousarray(tets, dtype=np.int64),
+        indptr,
+        indices,
+        np.asarray(vertex_idx, dtype=np.int64),
+        METRIC_IDS[metric],
+        max_steps,
+        floor,
+    )
+    return OptimizeResult(pts, int(moved))

@@ -1,0 +1,1372 @@
+"""Re-triangulation by topological flips, with locked faces never removed.
+
+A global re-Delaunay is not an option for real meshes: they are non-convex, carry
+several materials and embed surfaces.  Instead the mesh is improved in place by
+local flips (2-3, 3-2, 4-4 and, for quality, edge removal), each replacing a few
+tets by others filling exactly the same polyhedron, so the boundary, the material
+interfaces and every locked face survive by construction.
+
+Two drivers share the machinery:
+
+- :func:`flip_to_delaunay` restores the Delaunay property face by face (Joe's flip
+  algorithm, constrained: a locked face is never tested).  This is the
+  re-triangulation step of the paper's smoothing/re-triangulation alternation.
+- :func:`flip_to_quality` accepts a flip only if it raises the minimum quality of
+  the tets it touches (Shewchuk's edge removal, by dynamic programming over the
+  ring of tets around an edge).
+
+Robustness.  Every flip builds its new tets combinatorially from the old ones, so
+their boundary (as an oriented surface) equals the boundary of the removed tets;
+it is then accepted only if every new tet has ``6 V > VOLUME_EPS * l_max**3``.
+Tets that are positively oriented and share the boundary of a valid cavity tile
+it, so (given an embedded input mesh) no flip can ever create an inverted,
+zero-volume or overlapping tet, whatever the round-off of the predicates.  The
+insphere test is scaled by the local edge length so that co-spherical
+configurations (lattices) never trigger flips, and the work is bounded by
+``max_flips``.
+
+All loops over elements run in ``numba`` kernels on preallocated arrays with spare
+capacity (a free list recycles the slots of removed tets); neighbour links are
+maintained incrementally.  The result is compacted in numpy.
+
+References
+----------
+.. [1] B. Joe, "Construction of three-dimensional Delaunay triangulations using
+   local transformations", Computer Aided Geometric Design 8 (1991) 123-142.
+.. [2] J. R. Shewchuk, "Two Discrete Optimization Algorithms for the Topological
+   Improvement of Tetrahedral Meshes", unpublished manuscript (2002).
+.. [3] B. M. Klingner and J. R. Shewchuk, "Aggressive Tetrahedral Mesh
+   Improvement", Proc. 16th International Meshing Roundtable (2007).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from .topology import tet_neighbors
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+__all__ = [
+    "FLIP_KINDS",
+    "METRICS",
+    "FlipResult",
+    "flip_to_delaunay",
+    "flip_to_quality",
+]
+
+# Order of the per-kind counters returned by the kernels.  "n-2(n-2)" is the
+# removal of an edge with a ring of n tets; "2-2" never happens (it needs a
+# boundary face, and the boundary is locked) but is reported for completeness.
+FLIP_KINDS = ("2-3", "3-2", "4-4", "2-2", "5-6", "6-8", "7-10")
+METRICS = ("radius_ratio", "mean_ratio", "min_sine")
+
+# A new tet is accepted only if 6 V > VOLUME_EPS * (its longest edge)^3.  A regular
+# tet has 6 V / l^3 = 0.707; round-off in 6 V is below 1e-15 l^3.
+VOLUME_EPS = 1e-12
+# e is "strictly inside" the circumsphere of abcd only if the insphere determinant
+# exceeds INSPHERE_EPS * L^5 (L = largest distance from e to a, b, c, d).  The
+# determinant's round-off is about 1e-15 L^5, so co-spherical points never flip.
+INSPHERE_EPS = 1e-10
+# d, e and the edge ab count as coplanar (4-4 flip) when 6 V(abde) / l_max^3 lies in
+# (-COPLANAR_EPS, VOLUME_EPS]: far above round-off, far below any real tet.
+COPLANAR_EPS = 1e-8
+# Largest ring of tets around an edge that edge removal considers.
+MAX_RING = 7
+_MAX_NEW = 2 * (MAX_RING - 2)  # tets created by the largest edge removal
+# Fresh slots one visit of a tet can use in flip_to_quality: a 2-3 flip per face
+# (+1 each) and an edge removal per edge (+3 at most each).
+_SLOTS_PER_VISIT = 4 * 1 + 6 * (_MAX_NEW - MAX_RING)
+_NO_QUALITY = -np.inf
+# Initial spare slots: a Delaunay pass after smoothing adds a few percent of tets.
+_SPARE_FRACTION = 0.25
+_SPARE_MIN = 64
+
+
+@dataclass(frozen=True, eq=False)  # eq=False: `==` on arrays is ambiguous
+class FlipResult:
+    """The mesh after flips, with the data needed to carry cell data along.
+
+    Attributes
+    ----------
+    tets : (m', 4) int64
+        Positively oriented, compacted (no dead slots).
+    parent : (m',) int64
+        Index into the *input* tets of the tet whose cell data this tet inherits.
+        All tets touched by one flip lie in one region (interfaces are locked), so
+        a new tet inherits from the first tet its flip removed.
+    locked : (m', 4) bool
+        Outer faces keep their flag; faces created by a flip are unlocked.
+    neighbors : (m', 4) int64
+        ``neighbors[t, k]`` is the tet across the face omitting local vertex ``k``,
+        ``-1`` on the boundary; consistent with ``tets``.
+    n_flips : int
+        Total number of flips performed.
+    n_flips_by_kind : dict[str, int]
+        Counts per kind, keys :data:`FLIP_KINDS`: ``"2-3"``, ``"3-2"``, ``"4-4"``,
+        ``"2-2"`` (always 0) and the edge removals ``"5-6"``, ``"6-8"``, ``"7-10"``
+        (ring of 5, 6, 7 tets; :func:`flip_to_quality` only).
+    """
+
+    tets: IndexArray
+    parent: IndexArray
+    locked: BoolArray
+    neighbors: IndexArray
+    n_flips: int
+    n_flips_by_kind: dict[str, int]
+
+
+def flip_to_delaunay(
+    points: npt.ArrayLike,
+    tets: npt.ArrayLike,
+    locked: npt.ArrayLike,
+    *,
+    neighbors: npt.ArrayLike | None = None,
+    max_flips: int | None = None,
+    guard_metric: str | None = None,
+) -> FlipResult:
+    """Flip unlocked faces until every one of them is locally Delaunay.
+
+    A stack of faces to test starts with every unlocked interior face.  For a face
+    ``abc`` shared by ``abcd`` and ``abce`` with ``e`` strictly inside the
+    circumsphere of ``abcd``: a 2-3 flip if segment ``de`` crosses triangle ``abc``;
+    else a 3-2 flip if ``de`` passes across an edge of ``abc`` that has a ring of
+    exactly three tets with unlocked faces; else a 4-4 flip if ``d``, ``e`` and that
+    edge are coplanar and its ring has four tets with unlocked faces; otherwise the
+    face waits until a neighbouring flip changes its surroundings.  The outer faces
+    of every flip's new tets are pushed on the stack.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        Never moved here.
+    tets : (m, 4) int64
+        Positively oriented: ``det(p1 - p0, p2 - p0, p3 - p0) > 0``.
+    locked : (m, 4) bool
+        ``locked[t, k]``: the face of ``t`` omitting local vertex ``k`` is never
+        removed (boundary, material interfaces, embedded surfaces).  A face locked
+        on either side counts as locked.
+    neighbors : (m, 4) int64, optional
+        As from :func:`~odt_cli.engine.topology.tet_neighbors`, which is called
+        when omitted.  Trusted when given.
+    max_flips : int, optional
+        Bound on the number of flips; ``20 * m`` by default.
+    guard_metric : {None, "radius_ratio", "mean_ratio", "min_sine"}
+        If given, a Delaunay flip is also vetoed when one of its new tets scores
+        lower (by this metric) than the worst tet it replaces, so the mesh's
+        minimum quality never drops; the result is then only "as Delaunay as that
+        allows".  Off by default.
+
+    Returns
+    -------
+    FlipResult
+        Every unlocked interior face of the result is locally Delaunay unless the
+        bound was hit, the guard vetoed a flip, or a non-Delaunay face admits no
+        valid flip (the locks can cause that: the union of its two tets is not
+        convex and the edge it folds across has no free ring of three tets).
+
+    Raises
+    ------
+    ValueError
+        If the arrays have the wrong shapes, indices are out of range, or
+        ``guard_metric`` is unknown.
+
+    Notes
+    -----
+    Each flip replaces tets by the lower hull of the lifted points, so in exact
+    arithmetic the lifted surface strictly descends and the sequence terminates;
+    the scaled insphere tolerance keeps that true under round-off, and
+    ``max_flips`` bounds the work regardless.
+
+    The input must be an embedded triangulation: positive tets whose boundary does
+    not fold over itself (true when boundary vertices have not moved).  Flips are
+    local, so tets that overlap far-away ones cannot be detected or repaired.
+
+    In 3-D, Delaunay flips routinely create slivers on meshes that were not
+    Delaunay; follow with :func:`flip_to_quality`, or pass ``guard_metric``.
+
+    References
+    ----------
+    B. Joe, "Construction of three-dimensional Delaunay triangulations using local
+    transformations", CAGD 8 (1991) 123-142.
+    """
+    state = _prepare(points, tets, locked, neighbors)
+    m = state[1].shape[0]
+    if max_flips is None:
+        max_flips = 20 * m
+    if max_flips < 0:
+        raise ValueError(f"max_flips must be >= 0, got {max_flips}")
+    if guard_metric is not None and guard_metric not in METRICS:
+        raise ValueError(
+            f"guard_metric must be None or one of {METRICS}, got {guard_metric!r}"
+        )
+    guard = -1 if guard_metric is None else METRICS.index(guard_metric)
+    pts, t, nbr, lk, parent, alive, free, ctr = _allocate(*state)
+    t, nbr, lk, parent, alive, counts = _delaunay_kernel(
+        pts, t, nbr, lk, parent, alive, free, ctr, int(max_flips), guard
+    )
+    return _compact(t, nbr, lk, parent, alive, ctr[0], counts)
+
+
+def flip_to_quality(
+    points: npt.ArrayLike,
+    tets: npt.ArrayLike,
+    locked: npt.ArrayLike,
+    *,
+    neighbors: npt.ArrayLike | None = None,
+    metric: str = "radius_ratio",
+    min_gain: float = 1e-9,
+    max_passes: int = 10,
+    candidate_mask: npt.ArrayLike | None = None,
+    max_flips: int | None = None,
+) -> FlipResult:
+    """Flip wherever that raises the minimum quality of the tets involved.
+
+    Each pass visits the candidate tets; for each unlocked interior face it tries
+    the 2-3 flip, and for each edge whose ring of ``3..7`` tets has no locked face
+    it tries edge removal: the ring polygon is re-triangulated by the triangulation
+    that maximises the minimum quality of the new tets (dynamic programming over
+    the polygon, Klincsek's algorithm as used by Shewchuk).  A ring of 3 gives the
+    3-2 flip and a ring of 4 the 4-4 flip.  A flip is applied only if the minimum
+    quality of the new tets exceeds that of the removed tets by more than
+    ``min_gain``, so the mesh's minimum quality never drops.  Passes repeat, with
+    the tets created by the previous pass as candidates, until a pass flips nothing.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+        Positively oriented.
+    locked : (m, 4) bool
+        As in :func:`flip_to_delaunay`.
+    neighbors : (m, 4) int64, optional
+        Computed when omitted.
+    metric : {"radius_ratio", "mean_ratio", "min_sine"}
+        ``3 r_in / R_circ``; ``12 (3 V)^(2/3) / sum(l^2)``; the smallest sine of
+        the six dihedral angles over ``2 sqrt(2) / 3``.  Each is 1 for the regular
+        tet, 0 for a flat one.
+    min_gain : float
+        Smallest improvement of the local minimum quality worth a flip; > 0 also
+        guarantees termination.
+    max_passes : int
+        Bound on the passes.
+    candidate_mask : (m,) bool, optional
+        Only the faces and edges of these tets are tried in the first pass (all
+        tets by default); tets created by flips are always candidates.
+    max_flips : int, optional
+        Bound on the number of flips; ``20 * m`` by default.
+
+    Returns
+    -------
+    FlipResult
+
+    Raises
+    ------
+    ValueError
+        On bad shapes, an unknown ``metric`` or negative bounds.
+
+    References
+    ----------
+    J. R. Shewchuk, "Two Discrete Optimization Algorithms for the Topological
+    Improvement of Tetrahedral Meshes" (2002).
+    """
+    if metric not in METRICS:
+        raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
+    if not min_gain >= 0.0:
+        raise ValueError(f"min_gain must be >= 0, got {min_gain}")
+    if max_passes < 0:
+        raise ValueError(f"max_passes must be >= 0, got {max_passes}")
+    state = _prepare(points, tets, locked, neighbors)
+    m = state[1].shape[0]
+    if max_flips is None:
+        max_flips = 20 * m
+    if max_flips < 0:
+        raise ValueError(f"max_flips must be >= 0, got {max_flips}")
+    if candidate_mask is None:
+        cand = np.ones(m, dtype=np.bool_)
+    else:
+        cand = np.asarray(candidate_mask, dtype=np.bool_)
+        if cand.shape != (m,):
+            raise ValueError(f"candidate_mask must have shape ({m},), got {cand.shape}")
+    pts, t, nbr, lk, parent, alive, free, ctr = _allocate(*state)
+    cap = t.shape[0]
+    cand_cap = np.zeros(cap, dtype=np.bool_)
+    cand_cap[:m] = cand
+    t, nbr, lk, parent, alive, counts = _quality_kernel(
+        pts,
+        t,
+        nbr,
+        lk,
+        parent,
+        alive,
+        free,
+        ctr,
+        cand_cap,
+        METRICS.index(metric),
+        float(min_gain),
+        int(max_passes),
+        int(max_flips),
+    )
+    return _compact(t, nbr, lk, parent, alive, ctr[0], counts)
+
+
+# --------------------------------------------------------------------------------
+# numpy glue
+
+
+def _prepare(
+    points: npt.ArrayLike,
+    tets: npt.ArrayLike,
+    locked: npt.ArrayLike,
+    neighbors: npt.ArrayLike | None,
+) -> tuple[FloatArray, IndexArray, IndexArray, BoolArray]:
+    """Cast and validate the inputs; compute neighbours if needed."""
+    # writeable too: numba compiles (and caches) read-only arrays as another type,
+    # and TetMesh hands out read-only ones
+    pts = np.require(points, dtype=np.float64, requirements=["C", "W"])
+    t = np.ascontiguousarray(tets, dtype=np.int64)
+    lk = np.ascontiguousarray(locked, dtype=np.bool_)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {pts.shape}")
+    if t.ndim != 2 or t.shape[1] != 4:
+        raise ValueError(f"tets must have shape (m, 4), got {t.shape}")
+    if lk.shape != t.shape:
+        raise ValueError(f"locked must have shape {t.shape}, got {lk.shape}")
+    if t.size and not 0 <= t.min() <= t.max() < len(pts):
+        raise ValueError(
+            f"tets use point indices {t.min()}..{t.max()}, "
+            f"but there are {len(pts)} points"
+        )
+    if neighbors is None:
+        nbr = tet_neighbors(t, len(pts))
+    else:
+        nbr = np.ascontiguousarray(neighbors, dtype=np.int64)
+        if nbr.shape != t.shape:
+            raise ValueError(f"neighbors must have shape {t.shape}, got {nbr.shape}")
+        if nbr.size and not -1 <= nbr.min() <= nbr.max() < len(t):
+            raise ValueError(f"neighbors must lie in -1..{len(t) - 1}")
+    return pts, t, nbr, lk
+
+
+def _allocate(
+    pts: FloatArray, tets: IndexArray, nbr: IndexArray, locked: BoolArray
+) -> tuple[
+    FloatArray,
+    IndexArray,
+    IndexArray,
+    BoolArray,
+    IndexArray,
+    BoolArray,
+    IndexArray,
+    IndexArray,
+]:
+    """Copy the mesh into arrays with spare capacity for the kernels."""
+    m = len(tets)
+    cap = m + int(_SPARE_FRACTION * m) + _SPARE_MIN  # the kernels grow it if needed
+    t = np.zeros((cap, 4), dtype=np.int64)
+    t[:m] = tets
+    nb = np.full((cap, 4), -1, dtype=np.int64)
+    nb[:m] = nbr
+    lk = np.zeros((cap, 4), dtype=np.bool_)
+    lk[:m] = locked
+    _symmetrize_locks(nb, lk, m)
+    parent = np.full(cap, -1, dtype=np.int64)
+    parent[:m] = np.arange(m)
+    alive = np.zeros(cap, dtype=np.bool_)
+    alive[:m] = True
+    free = np.zeros(cap, dtype=np.int64)
+    ctr = np.array([m, 0], dtype=np.int64)  # slots used, free-list length
+    return pts, t, nb, lk, parent, alive, free, ctr
+
+
+def _compact(
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    n_used: int,
+    counts: IndexArray,
+) -> FlipResult:
+    """Drop dead slots and renumber the neighbour links."""
+    keep = np.flatnonzero(alive[:n_used])
+    remap = np.full(n_used, -1, dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    nb = nbr[keep]
+    nb = np.where(nb >= 0, remap[np.maximum(nb, 0)], -1)
+    by_kind = {kind: int(c) for kind, c in zip(FLIP_KINDS, counts, strict=True)}
+    return FlipResult(
+        tets=tets[keep],
+        parent=parent[keep],
+        locked=lk[keep],
+        neighbors=nb,
+        n_flips=int(counts.sum()),
+        n_flips_by_kind=by_kind,
+    )
+
+
+# --------------------------------------------------------------------------------
+# numba kernels: geometry
+
+
+@numba.njit(cache=True)
+def _orient_scaled(points: FloatArray, a: int, b: int, c: int, d: int) -> float:
+    """Return ``det(b - a, c - a, d - a) / l_max^3`` (0 for a collapsed tet)."""
+    ax = points[b, 0] - points[a, 0]
+    ay = points[b, 1] - points[a, 1]
+    az = points[b, 2] - points[a, 2]
+    bx = points[c, 0] - points[a, 0]
+    by = points[c, 1] - points[a, 1]
+    bz = points[c, 2] - points[a, 2]
+    cx = points[d, 0] - points[a, 0]
+    cy = points[d, 1] - points[a, 1]
+    cz = points[d, 2] - points[a, 2]
+    det = ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+    l2 = max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz)
+    l2 = max(l2, cx * cx + cy * cy + cz * cz)
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    l2 = max(l2, dx * dx + dy * dy + dz * dz)
+    dx, dy, dz = cx - ax, cy - ay, cz - az
+    l2 = max(l2, dx * dx + dy * dy + dz * dz)
+    dx, dy, dz = cx - bx, cy - by, cz - bz
+    l2 = max(l2, dx * dx + dy * dy + dz * dz)
+    if l2 == 0.0:
+        return 0.0
+    return det / (l2 * np.sqrt(l2))
+
+
+@numba.njit(cache=True)
+def _insphere_scaled(
+    points: FloatArray, a: int, b: int, c: int, d: int, e: int
+) -> float:
+    """Return > 0 when ``e`` is inside the circumsphere of positive ``abcd``.
+
+    The lifted 4x4 determinant (rows ``p - e, |p - e|^2``), sign-adjusted for the
+    orientation convention ``det(b - a, c - a, d - a) > 0``, divided by ``L^5`` with
+    ``L`` the largest distance from ``e`` to the other four points.
+    """
+    aex = points[a, 0] - points[e, 0]
+    aey = points[a, 1] - points[e, 1]
+    aez = points[a, 2] - points[e, 2]
+    bex = points[b, 0] - points[e, 0]
+    bey = points[b, 1] - points[e, 1]
+    bez = points[b, 2] - points[e, 2]
+    cex = points[c, 0] - points[e, 0]
+    cey = points[c, 1] - points[e, 1]
+    cez = points[c, 2] - points[e, 2]
+    dex = points[d, 0] - points[e, 0]
+    dey = points[d, 1] - points[e, 1]
+    dez = points[d, 2] - points[e, 2]
+    ab = aex * bey - bex * aey
+    bc = bex * cey - cex * bey
+    cd = cex * dey - dex * cey
+    da = dex * aey - aex * dey
+    ac = aex * cey - cex * aey
+    bd = bex * dey - dex * bey
+    abc = aez * bc - bez * ac + cez * ab
+    bcd = bez * cd - cez * bd + dez * bc
+    cda = cez * da + dez * ac + aez * cd
+    dab = dez * ab + aez * bd + bez * da
+    alift = aex * aex + aey * aey + aez * aez
+    blift = bex * bex + bey * bey + bez * bez
+    clift = cex * cex + cey * cey + cez * cez
+    dlift = dex * dex + dey * dey + dez * dez
+    det = (dlift * abc - clift * dab) + (blift * cda - alift * bcd)
+    l2 = max(max(alift, blift), max(clift, dlift))
+    if l2 == 0.0:
+        return 0.0
+    # Shewchuk's insphere is positive inside for his orientation, which is the
+    # opposite of det(b - a, c - a, d - a) > 0.
+    return -det / (l2 * l2 * np.sqrt(l2))
+
+
+@numba.njit(cache=True)
+def _quality(
+    points: FloatArray, metric: int, i0: int, i1: int, i2: int, i3: int
+) -> float:
+    """Return the signed quality of tet ``(i0, i1, i2, i3)``: 1 regular, < 0 inverted.
+
+    ``metric`` indexes :data:`METRICS`.  With ``a, b, c`` the edges from corner 0,
+    ``D = a . (b x c)``, ``N = |a|^2 (b x c) + |b|^2 (c x a) + |c|^2 (a x b)`` and
+    ``S`` the total face area: radius ratio ``3 D |D| / (S |N|)``; mean ratio
+    ``12 (3 V)^(2/3) / sum(l^2)``; min sine ``min_e 3 V l_e / (2 A_f A_g)`` over
+    ``2 sqrt(2) / 3`` (``A_f, A_g`` the faces at edge ``e``).
+    """
+    p0x, p0y, p0z = points[i0, 0], points[i0, 1], points[i0, 2]
+    ax, ay, az = points[i1, 0] - p0x, points[i1, 1] - p0y, points[i1, 2] - p0z
+    bx, by, bz = points[i2, 0] - p0x, points[i2, 1] - p0y, points[i2, 2] - p0z
+    cx, cy, cz = points[i3, 0] - p0x, points[i3, 1] - p0y, points[i3, 2] - p0z
+    # cross products
+    bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+    cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
+    abx, aby, abz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    det = ax * bcx + ay * bcy + az * bcz
+    la = ax * ax + ay * ay + az * az
+    lb = bx * bx + by * by + bz * bz
+    lc = cx * cx + cy * cy + cz * cz
+    # face opposite corner 0 has normal (b - a) x (c - a) = bc + ca + ab
+    f0x, f0y, f0z = bcx + cax + abx, bcy + cay + aby, bcz + caz + abz
+    area0 = 0.5 * np.sqrt(f0x * f0x + f0y * f0y + f0z * f0z)
+    area1 = 0.5 * np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)  # omits corner 1
+    area2 = 0.5 * np.sqrt(cax * cax + cay * cay + caz * caz)  # omits corner 2
+    area3 = 0.5 * np.sqrt(abx * abx + aby * aby + abz * abz)  # omits corner 3
+    if metric == 0:
+        nx = la * bcx + lb * cax + lc * abx
+        ny = la * bcy + lb * cay + lc * aby
+        nz = la * bcz + lb * caz + lc * abz
+        denom = (area0 + area1 + area2 + area3) * np.sqrt(nx * nx + ny * ny + nz * nz)
+        if denom <= 0.0:
+            return 0.0
+        return 3.0 * det * abs(det) / denom
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
+    wx, wy, wz = cx - bx, cy - by, cz - bz
+    lu = ux * ux + uy * uy + uz * uz
+    lv = vx * vx + vy * vy + vz * vz
+    lw = wx * wx + wy * wy + wz * wz
+    vol = det / 6.0
+    if metric == 1:
+        l2 = la + lb + lc + lu + lv + lw
+        if l2 <= 0.0:
+            return 0.0
+        q = 12.0 * np.cbrt(3.0 * abs(vol)) ** 2 / l2
+        return q if vol >= 0.0 else -q
+    # min sine: edge (i, j) lies on the two faces omitting the other two corners
+    prods = (
+        (la, area2 * area3),  # edge 0-1
+        (lb, area1 * area3),  # edge 0-2
+        (lc, area1 * area2),  # edge 0-3
+        (lu, area0 * area3),  # edge 1-2
+        (lv, area0 * area2),  # edge 1-3
+        (lw, area0 * area1),  # edge 2-3
+    )
+    best = np.inf
+    for k in range(6):
+        l2, aa = prods[k]
+        if aa <= 0.0:
+            return 0.0
+        s = 1.5 * abs(vol) * np.sqrt(l2) / aa
+        if s < best:
+            best = s
+    best = best / (2.0 * np.sqrt(2.0) / 3.0)
+    return best if vol >= 0.0 else -best
+
+
+# --------------------------------------------------------------------------------
+# numba kernels: topology
+
+
+@numba.njit(cache=True)
+def _symmetrize_locks(nbr: IndexArray, lk: BoolArray, m: int) -> None:
+    """Lock a face on both sides when it is locked on either."""
+    for t in range(m):
+        for k in range(4):
+            o = nbr[t, k]
+            if o >= 0 and lk[t, k]:
+                j = _back_face(nbr, o, t)
+                if j >= 0:
+                    lk[o, j] = True
+
+
+@numba.njit(cache=True)
+def _back_face(nbr: IndexArray, o: int, t: int) -> int:
+    """Local face of ``o`` whose neighbour is ``t``, or -1."""
+    for j in range(4):
+        if nbr[o, j] == t:
+            return j
+    return -1
+
+
+@numba.njit(cache=True)
+def _is_even(i: int, j: int, x: int, y: int) -> bool:
+    """Whether ``(i, j, x, y)`` is an even permutation of ``(0, 1, 2, 3)``."""
+    p = (i, j, x, y)
+    inv = 0
+    for s in range(4):
+        for r in range(s + 1, 4):
+            if p[s] > p[r]:
+                inv += 1
+    return inv % 2 == 0
+
+
+@numba.njit(cache=True)
+def _edge_ring(
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    t: int,
+    i: int,
+    j: int,
+    ring_t: IndexArray,
+    ring_p: IndexArray,
+) -> int:
+    """Walk the tets around edge ``(tets[t, i], tets[t, j])``.
+
+    On success ``ring_t[:n]`` are the tets and ``ring_p[:n]`` the ring vertices,
+    ordered so that ``(u, v, ring_p[s], ring_p[s + 1])`` is positively oriented and
+    is tet ``ring_t[s]``.  Returns ``n``, or 0 when the edge cannot be removed: it
+    reaches the boundary, a face around it is locked, the ring exceeds
+    :data:`MAX_RING` tets, or the links are inconsistent.
+    """
+    u = tets[t, i]
+    v = tets[t, j]
+    x = -1
+    y = -1
+    for s in range(4):
+        if s != i and s != j:
+            if x < 0:
+                x = s
+            else:
+                y = s
+    if not _is_even(i, j, x, y):
+        x, y = y, x
+    ring_t[0] = t
+    ring_p[0] = tets[t, x]
+    ring_p[1] = tets[t, y]
+    cur = t
+    ix = x  # local index in `cur` of the vertex whose opposite face leads on
+    n = 1
+    while True:
+        if lk[cur, ix]:
+            return 0
+        nxt = nbr[cur, ix]
+        if nxt < 0:
+            return 0
+        if nxt == t:
+            break
+        if n >= MAX_RING:
+            return 0
+        pn = ring_p[n]
+        ix = -1
+        w = -1
+        hits = 0
+        for s in range(4):
+            q = tets[nxt, s]
+            if q == pn:
+                ix = s
+            elif q == u or q == v:
+                hits += 1
+            else:
+                w = q
+        if ix < 0 or hits != 2 or w < 0:
+            return 0
+        ring_t[n] = nxt
+        ring_p[n + 1] = w
+        cur = nxt
+        n += 1
+    if ring_p[n] != ring_p[0] or n < 3:
+        return 0
+    return n
+
+
+@numba.njit(cache=True)
+def _ring_tets(
+    u: int,
+    v: int,
+    ring_p: IndexArray,
+    tris: IndexArray,
+    n_tris: int,
+    newv: IndexArray,
+) -> int:
+    """Cone each ring triangle (in cyclic ring order) to ``u`` and ``v``.
+
+    With ``(u, v, p_i, p_i+1)`` positive, triangle ``(p_i, p_j, p_k)`` in ring order
+    gives the positive tets ``(p_i, p_j, p_k, v)`` and ``(p_j, p_i, p_k, u)``.
+    """
+    for s in range(n_tris):
+        pi = ring_p[tris[s, 0]]
+        pj = ring_p[tris[s, 1]]
+        pk = ring_p[tris[s, 2]]
+        newv[2 * s, 0] = pi
+        newv[2 * s, 1] = pj
+        newv[2 * s, 2] = pk
+        newv[2 * s, 3] = v
+        newv[2 * s + 1, 0] = pj
+        newv[2 * s + 1, 1] = pi
+        newv[2 * s + 1, 2] = pk
+        newv[2 * s + 1, 3] = u
+    return 2 * n_tris
+
+
+@numba.njit(cache=True)
+def _all_positive(points: FloatArray, newv: IndexArray, n_new: int) -> bool:
+    for s in range(n_new):
+        o = _orient_scaled(points, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3])
+        if not o > VOLUME_EPS:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _face_has(f0: int, f1: int, f2: int, row: IndexArray, skip: int) -> bool:
+    """Whether the face of ``row`` omitting local ``skip`` is the set {f0, f1, f2}."""
+    hits = 0
+    for s in range(4):
+        if s != skip:
+            q = row[s]
+            if q == f0 or q == f1 or q == f2:
+                hits += 1
+    return hits == 3
+
+
+@numba.njit(cache=True)
+def _apply_flip(
+    old: IndexArray,
+    n_old: int,
+    newv: IndexArray,
+    n_new: int,
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    free: IndexArray,
+    ctr: IndexArray,
+    ids: IndexArray,
+    outer: IndexArray,
+    match: IndexArray,
+) -> bool:
+    """Replace tets ``old[:n_old]`` by ``newv[:n_new]``, relinking neighbours.
+
+    The new tets must fill the same cavity (same boundary triangles).  Their slots
+    go to ``ids[:n_new]``: the old slots first, then the free list, then fresh
+    slots.  ``outer`` (``4 * MAX_RING``, 5) and ``match`` (``_MAX_NEW``, 4) are
+    scratch.  Returns False, changing nothing, unless the boundary triangles of
+    the new tets are exactly the outer faces of the old ones, each once (which a
+    correct caller always ensures).
+    """
+    # outer faces of the cavity: (old tet, local face) whose neighbour is outside
+    n_out = 0
+    for s in range(n_old):
+        t = old[s]
+        for k in range(4):
+            o = nbr[t, k]
+            inner = False
+            for r in range(n_old):
+                if old[r] == o:
+                    inner = True
+            if not inner:
+                outer[n_out, 0] = t
+                outer[n_out, 1] = k
+                outer[n_out, 2] = o
+                outer[n_out, 3] = 1 if lk[t, k] else 0
+                outer[n_out, 4] = 0  # times matched below
+                n_out += 1
+    # match every face of every new tet before touching anything
+    # match[s, k] >= 0: outer face index; -2 - r: shared with new tet r
+    for s in range(n_new):
+        for k in range(4):
+            f0 = newv[s, (k + 1) % 4]
+            f1 = newv[s, (k + 2) % 4]
+            f2 = newv[s, (k + 3) % 4]
+            found = -1
+            for r in range(n_new):
+                if r != s:
+                    for kk in range(4):
+                        if (
+                            newv[r, kk] != f0
+                            and newv[r, kk] != f1
+                            and newv[r, kk] != f2
+                        ):
+                            if _face_has(f0, f1, f2, newv[r], kk):
+                                found = -2 - r
+                            break
+                if found != -1:
+                    break
+            if found == -1:
+                for q in range(n_out):
+                    if _face_has(f0, f1, f2, tets[outer[q, 0]], outer[q, 1]):
+                        found = q
+                        break
+            if found == -1:
+                return False
+            if found >= 0:
+                outer[found, 4] += 1
+            match[s, k] = found
+    for q in range(n_out):
+        if outer[q, 4] != 1:
+            return False  # the new tets would not have the cavity's boundary
+    par = parent[old[0]]
+    for s in range(n_new):
+        if s < n_old:
+            slot = old[s]
+        elif ctr[1] > 0:
+            ctr[1] -= 1
+            slot = free[ctr[1]]
+        else:
+            slot = ctr[0]
+            ctr[0] += 1
+        ids[s] = slot
+        for k in range(4):
+            tets[slot, k] = newv[s, k]
+        alive[slot] = True
+        parent[slot] = par
+    for s in range(n_new, n_old):
+        alive[old[s]] = False
+        free[ctr[1]] = old[s]
+        ctr[1] += 1
+    for s in range(n_new):
+        slot = ids[s]
+        for k in range(4):
+            f = match[s, k]
+            if f <= -2:
+                nbr[slot, k] = ids[-2 - f]
+                lk[slot, k] = False
+            else:
+                o = outer[f, 2]
+                nbr[slot, k] = o
+                lk[slot, k] = outer[f, 3] != 0
+                if o >= 0:
+                    # the face of o pointing back omits o's vertex not on the face
+                    for j in range(4):
+                        q = tets[o, j]
+                        if (
+                            q != newv[s, (k + 1) % 4]
+                            and q != newv[s, (k + 2) % 4]
+                            and q != newv[s, (k + 3) % 4]
+                        ):
+                            nbr[o, j] = slot
+                            break
+    return True
+
+
+@numba.njit(cache=True)
+def _grow(
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    free: IndexArray,
+    extra: BoolArray,
+) -> tuple[
+    IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray, BoolArray
+]:
+    """Return copies of the per-slot arrays with 1.5 times the capacity."""
+    cap = tets.shape[0]
+    new_cap = cap + cap // 2 + 64
+    t2 = np.zeros((new_cap, 4), dtype=np.int64)
+    n2 = np.full((new_cap, 4), -1, dtype=np.int64)
+    l2 = np.zeros((new_cap, 4), dtype=np.bool_)
+    p2 = np.full(new_cap, -1, dtype=np.int64)
+    a2 = np.zeros(new_cap, dtype=np.bool_)
+    f2 = np.zeros(new_cap, dtype=np.int64)
+    e2 = np.zeros(new_cap, dtype=np.bool_)
+    t2[:cap] = tets
+    n2[:cap] = nbr
+    l2[:cap] = lk
+    p2[:cap] = parent
+    a2[:cap] = alive
+    f2[:cap] = free
+    e2[: extra.shape[0]] = extra
+    return t2, n2, l2, p2, a2, f2, e2
+
+
+@numba.njit(cache=True)
+def _push(stack: IndexArray, sp: int, t: int, k: int) -> IndexArray:
+    """Push ``(t, k)`` at ``stack[sp]``, growing the stack when full."""
+    if sp >= stack.shape[0]:
+        bigger = np.empty((2 * stack.shape[0] + 16, 2), dtype=np.int64)
+        bigger[: stack.shape[0]] = stack
+        stack = bigger
+    stack[sp, 0] = t
+    stack[sp, 1] = k
+    return stack
+
+
+@numba.njit(cache=True)
+def _kind_of_ring(n: int) -> int:
+    """Counter index in :data:`FLIP_KINDS` of removing an edge with ``n`` tets."""
+    if n == 3:
+        return 1
+    if n == 4:
+        return 2
+    return n - 1  # 5 -> "5-6", 6 -> "6-8", 7 -> "7-10"
+
+
+# --------------------------------------------------------------------------------
+# numba kernels: drivers
+
+
+@numba.njit(cache=True)
+def _opposite_apex(tets: IndexArray, t: int, k: int, o: int) -> int:
+    """Vertex of ``o`` not on the face of ``t`` omitting local ``k``, or -1."""
+    fa = tets[t, (k + 1) % 4]
+    fb = tets[t, (k + 2) % 4]
+    fc = tets[t, (k + 3) % 4]
+    e = -1
+    for s in range(4):
+        q = tets[o, s]
+        if q != fa and q != fb and q != fc:
+            e = q
+    if e == tets[t, k]:
+        return -1  # a duplicated tet: nothing to flip
+    return e
+
+
+@numba.njit(cache=True)
+def _violating_apex(
+    points: FloatArray, tets: IndexArray, t: int, k: int, o: int
+) -> int:
+    """Apex ``e`` of neighbour ``o`` if strictly inside the circumsphere of ``t``."""
+    e = _opposite_apex(tets, t, k, o)
+    if e < 0:
+        return -1
+    ins = _insphere_scaled(points, tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3], e)
+    return e if ins > INSPHERE_EPS else -1
+
+
+@numba.njit(cache=True)
+def _delaunay_kernel(
+    points: FloatArray,
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    free: IndexArray,
+    ctr: IndexArray,
+    max_flips: int,
+    guard: int,
+) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
+    """Joe's flip loop; ``guard`` >= 0 also vetoes flips lowering that metric."""
+    counts = np.zeros(len(FLIP_KINDS), dtype=np.int64)
+    m = ctr[0]
+    stack = np.empty((2 * m + 16, 2), dtype=np.int64)
+    sp = 0
+    for t in range(m):
+        for k in range(4):
+            o = nbr[t, k]
+            if o > t and not lk[t, k] and _violating_apex(points, tets, t, k, o) >= 0:
+                stack = _push(stack, sp, t, k)
+                sp += 1
+    # non-Delaunay faces that admitted no flip; retried after other flips
+    waiting = np.empty((64, 2), dtype=np.int64)
+    n_wait = 0
+    flips_at_retry = -1
+    old = np.empty(MAX_RING, dtype=np.int64)
+    newv = np.empty((_MAX_NEW, 4), dtype=np.int64)
+    ids = np.empty(_MAX_NEW, dtype=np.int64)
+    outer = np.empty((4 * MAX_RING, 5), dtype=np.int64)
+    match = np.empty((_MAX_NEW, 4), dtype=np.int64)
+    ring_t = np.empty(MAX_RING + 1, dtype=np.int64)
+    ring_p = np.empty(MAX_RING + 2, dtype=np.int64)
+    tris = np.empty((MAX_RING - 2, 3), dtype=np.int64)
+    dummy = np.zeros(0, dtype=np.bool_)
+    n_flips = 0
+    n_new = 0
+    while n_flips < max_flips:
+        if sp == 0:
+            if n_wait == 0 or n_flips == flips_at_retry:
+                break
+            # something changed since these faces were found stuck: try again
+            for s in range(n_wait):
+                stack = _push(stack, sp, waiting[s, 0], waiting[s, 1])
+                sp += 1
+            n_wait = 0
+            flips_at_retry = n_flips
+        sp -= 1
+        t = stack[sp, 0]
+        k = stack[sp, 1]
+        if not alive[t] or lk[t, k]:
+            continue
+        o = nbr[t, k]
+        if o < 0:
+            continue
+        d = tets[t, k]
+        e = _violating_apex(points, tets, t, k, o)
+        if e < 0:
+            continue
+        if ctr[0] + _MAX_NEW >= tets.shape[0]:
+            tets, nbr, lk, parent, alive, free, dummy = _grow(
+                tets, nbr, lk, parent, alive, free, dummy
+            )
+        # 2-3: tet t with one face vertex x replaced by e, for each x
+        bad = -1
+        n_bad = 0
+        worst = np.inf
+        for s in range(3):
+            x = (k + 1 + s) % 4
+            for r in range(4):
+                newv[s, r] = tets[t, r]
+            newv[s, x] = e
+            ori = _orient_scaled(points, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3])
+            if not ori > VOLUME_EPS:
+                n_bad += 1
+                bad = x
+                worst = ori
+        n_old = 0
+        n_new = 0
+        kind = -1
+        if n_bad == 0:
+            old[0] = t
+            old[1] = o
+            n_old = 2
+            n_new = 3
+            kind = 0
+        elif n_bad == 1:
+            # de passes across the edge of abc opposite local vertex `bad`
+            ei = -1
+            ej = -1
+            for s in range(4):
+                if s != k and s != bad:
+                    if ei < 0:
+                        ei = s
+                    else:
+                        ej = s
+            n = _edge_ring(tets, nbr, lk, t, ei, ej, ring_t, ring_p)
+            u = tets[t, ei]
+            v = tets[t, ej]
+            if n == 3:
+                tris[0, 0] = 0
+                tris[0, 1] = 1
+                tris[0, 2] = 2
+                n_new = _ring_tets(u, v, ring_p, tris, 1, newv)
+            elif n == 4 and worst > -COPLANAR_EPS:
+                # d is ring_p[0] or ring_p[1]; e must sit opposite to it
+                pd = 0 if ring_p[0] == d else 1
+                if ring_p[(pd + 2) % 4] == e:
+                    for s in range(3):
+                        tris[0, s] = (pd + s) % 4
+                        tris[1, s] = (pd + 2 + s) % 4
+                    n_new = _ring_tets(u, v, ring_p, tris, 2, newv)
+            if n_new > 0 and _all_positive(points, newv, n_new):
+                for s in range(n):
+                    old[s] = ring_t[s]
+                n_old = n
+                kind = _kind_of_ring(n)
+            else:
+                n_new = 0
+        flipped = False
+        if n_new > 0 and guard >= 0:
+            # never lower the minimum quality of the tets being replaced
+            q_old = np.inf
+            for s in range(n_old):
+                r = old[s]
+                q_old = min(
+                    q_old,
+                    _quality(
+                        points, guard, tets[r, 0], tets[r, 1], tets[r, 2], tets[r, 3]
+                    ),
+                )
+            for s in range(n_new):
+                q = _quality(
+                    points, guard, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
+                )
+                if q < q_old:
+                    n_new = 0
+                    break
+        if n_new > 0 and _apply_flip(
+            old,
+            n_old,
+            newv,
+            n_new,
+            tets,
+            nbr,
+            lk,
+            parent,
+            alive,
+            free,
+            ctr,
+            ids,
+            outer,
+            match,
+        ):
+            counts[kind] += 1
+            flipped = True
+        if flipped:
+            n_flips += 1
+            # only the cavity's outer faces: the new inner faces are locally
+            # Delaunay, the flip having made the lower hull of the lifted points
+            for s in range(n_new):
+                slot = ids[s]
+                for r in range(4):
+                    if match[s, r] >= 0 and nbr[slot, r] >= 0 and not lk[slot, r]:
+                        stack = _push(stack, sp, slot, r)
+                        sp += 1
+        else:
+            if n_wait >= waiting.shape[0]:
+                bigger = np.empty((2 * waiting.shape[0], 2), dtype=np.int64)
+                bigger[:n_wait] = waiting[:n_wait]
+                waiting = bigger
+            waiting[n_wait, 0] = t
+            waiting[n_wait, 1] = k
+            n_wait += 1
+    return tets, nbr, lk, parent, alive, counts
+
+
+@numba.njit(cache=True)
+def _tet_score(
+    points: FloatArray, metric: int, a: int, b: int, c: int, d: int, floor: float
+) -> float:
+    """Quality of ``abcd`` if safely positive and above ``floor``, else ``-inf``."""
+    if not _orient_scaled(points, a, b, c, d) > VOLUME_EPS:
+        return _NO_QUALITY
+    q = _quality(points, metric, a, b, c, d)
+    return q if q > floor else _NO_QUALITY
+
+
+@numba.njit(cache=True)
+def _best_ring_triangulation(
+    points: FloatArray,
+    metric: int,
+    u: int,
+    v: int,
+    ring_p: IndexArray,
+    n: int,
+    floor: float,
+    best: FloatArray,
+    arg: IndexArray,
+    tris: IndexArray,
+) -> float:
+    """Triangulate the ring polygon maximising the minimum quality of the new tets.
+
+    Klincsek's dynamic programme: ``best[i, j]`` is the best minimum over the
+    sub-polygon ``p_i .. p_j``; triangle ``(i, k, j)`` is worth the worse of its two
+    tets (coned to ``v`` and ``u``).  Only triangulations whose every tet is safely
+    positive and better than ``floor`` count, which prunes most of the table.
+    ``best`` and ``arg`` are ``(MAX_RING, MAX_RING)`` scratch.  Writes the ``n - 2``
+    triangles to ``tris`` and returns their minimum quality, or ``-inf`` if no
+    triangulation beats ``floor``.
+    """
+    for i in range(n - 1):
+        best[i, i + 1] = np.inf
+    for span in range(2, n):
+        for i in range(n - span):
+            j = i + span
+            b = _NO_QUALITY
+            bk = -1
+            pi = ring_p[i]
+            pj = ring_p[j]
+            for k in range(i + 1, j):
+                q = min(best[i, k], best[k, j])
+                if not q > max(b, floor):
+                    continue  # cannot beat what we have
+                pk = ring_p[k]
+                q = min(q, _tet_score(points, metric, pi, pk, pj, v, floor))
+                if q > b:
+                    q = min(q, _tet_score(points, metric, pk, pi, pj, u, floor))
+                if q > b:
+                    b = q
+                    bk = k
+            best[i, j] = b
+            arg[i, j] = bk
+    if arg[0, n - 1] < 0:
+        return _NO_QUALITY
+    # read the triangles back out of the table (an explicit stack of spans)
+    todo_i = np.empty(n, dtype=np.int64)
+    todo_j = np.empty(n, dtype=np.int64)
+    todo_i[0] = 0
+    todo_j[0] = n - 1
+    n_todo = 1
+    n_tris = 0
+    while n_todo > 0:
+        n_todo -= 1
+        i = todo_i[n_todo]
+        j = todo_j[n_todo]
+        if j - i < 2:
+            continue
+        k = arg[i, j]
+        tris[n_tris, 0] = i
+        tris[n_tris, 1] = k
+        tris[n_tris, 2] = j
+        n_tris += 1
+        todo_i[n_todo] = i
+        todo_j[n_todo] = k
+        todo_i[n_todo + 1] = k
+        todo_j[n_todo + 1] = j
+        n_todo += 2
+    return best[0, n - 1]
+
+
+@numba.njit(cache=True)
+def _quality_kernel(
+    points: FloatArray,
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    free: IndexArray,
+    ctr: IndexArray,
+    cand: BoolArray,
+    metric: int,
+    min_gain: float,
+    max_passes: int,
+    max_flips: int,
+) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
+    counts = np.zeros(len(FLIP_KINDS), dtype=np.int64)
+    qual = np.zeros(tets.shape[0], dtype=np.float64)
+    for t in range(ctr[0]):
+        qual[t] = _quality(
+            points, metric, tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+        )
+    nxt_cand = np.zeros(tets.shape[0], dtype=np.bool_)
+    old = np.empty(MAX_RING, dtype=np.int64)
+    newv = np.empty((_MAX_NEW, 4), dtype=np.int64)
+    ids = np.empty(_MAX_NEW, dtype=np.int64)
+    outer = np.empty((4 * MAX_RING, 5), dtype=np.int64)
+    match = np.empty((_MAX_NEW, 4), dtype=np.int64)
+    ring_t = np.empty(MAX_RING + 1, dtype=np.int64)
+    ring_p = np.empty(MAX_RING + 2, dtype=np.int64)
+    tris = np.empty((MAX_RING - 2, 3), dtype=np.int64)
+    best = np.empty((MAX_RING, MAX_RING), dtype=np.float64)
+    arg = np.empty((MAX_RING, MAX_RING), dtype=np.int64)
+    n_flips = 0
+    for _pass in range(max_passes):
+        flips_before = n_flips
+        t = 0
+        while t < ctr[0] and n_flips < max_flips:
+            if not (alive[t] and cand[t]):
+                t += 1
+                continue
+            if ctr[0] + _SLOTS_PER_VISIT >= tets.shape[0]:
+                cap_before = tets.shape[0]
+                tets, nbr, lk, parent, alive, free, cand = _grow(
+                    tets, nbr, lk, parent, alive, free, cand
+                )
+                bigger = np.zeros(tets.shape[0], dtype=np.float64)
+                bigger[:cap_before] = qual
+                qual = bigger
+                more = np.zeros(tets.shape[0], dtype=np.bool_)
+                more[:cap_before] = nxt_cand
+                nxt_cand = more
+            # 2-3 flips on the faces of t
+            for k in range(4):
+                if not alive[t]:
+                    break
+                o = nbr[t, k]
+                if o < 0 or lk[t, k] or (cand[o] and o < t and alive[o]):
+                    continue
+                e = _opposite_apex(tets, t, k, o)
+                if e < 0:
+                    continue
+                floor = min(qual[t], qual[o]) + min_gain
+                q_new = np.inf
+                for s in range(3):
+                    x = (k + 1 + s) % 4
+                    for r in range(4):
+                        newv[s, r] = tets[t, r]
+                    newv[s, x] = e
+                    q_new = min(
+                        q_new,
+                        _tet_score(
+                            points,
+                            metric,
+                            newv[s, 0],
+                            newv[s, 1],
+                            newv[s, 2],
+                            newv[s, 3],
+                            floor,
+                        ),
+                    )
+                    if not q_new > floor:
+                        break
+                if not q_new > floor:
+                    continue
+                old[0] = t
+                old[1] = o
+                if _apply_flip(
+                    old,
+                    2,
+                    newv,
+                    3,
+                    tets,
+                    nbr,
+                    lk,
+                    parent,
+                    alive,
+                    free,
+                    ctr,
+                    ids,
+                    outer,
+                    match,
+                ):
+                    counts[0] += 1
+                    n_flips += 1
+                    for s in range(3):
+                        slot = ids[s]
+                        qual[slot] = _quality(
+                            points,
+                            metric,
+                            newv[s, 0],
+                            newv[s, 1],
+                            newv[s, 2],
+                            newv[s, 3],
+                        )
+                        nxt_cand[slot] = True
+                        cand[slot] = False
+                    if n_flips >= max_flips:
+                        break
+            # edge removal on the edges of t
+            for i in range(3):
+                for j in range(i + 1, 4):
+                    if not alive[t] or n_flips >= max_flips:
+                        break
+                    n = _edge_ring(tets, nbr, lk, t, i, j, ring_t, ring_p)
+                    if n == 0:
+                        continue
+                    skip = False
+                    q_old = qual[t]
+                    for s in range(1, n):
+                        r = ring_t[s]
+                        if cand[r] and r < t:
+                            skip = True  # tried from r earlier in this pass
+                        q_old = min(q_old, qual[r])
+                    if skip:
+                        continue
+                    u = tets[t, i]
+                    v = tets[t, j]
+                    floor = q_old + min_gain
+                    q_new = _best_ring_triangulation(
+                        points, metric, u, v, ring_p, n, floor, best, arg, tris
+                    )
+                    if not q_new > floor:
+                        continue
+                    n_new = _ring_tets(u, v, ring_p, tris, n - 2, newv)
+                    for s in range(n):
+                        old[s] = ring_t[s]
+                    if _apply_flip(
+                        old,
+                        n,
+                        newv,
+                        n_new,
+                        tets,
+                        nbr,
+                        lk,
+                        parent,
+                        alive,
+                        free,
+                        ctr,
+                        ids,
+                        outer,
+                        match,
+                    ):
+                        counts[_kind_of_ring(n)] += 1
+                        n_flips += 1
+                        for s in range(n_new):
+                            slot = ids[s]
+                            qual[slot] = _quality(
+                                points,
+                                metric,
+                                newv[s, 0],
+                                newv[s, 1],
+                                newv[s, 2],
+                                newv[s, 3],
+                            )
+                            nxt_cand[slot] = True
+                            cand[slot] = False
+            t += 1
+        if n_flips == flips_before or n_flips >= max_flips:
+            break
+        # next pass: only tets created by this one can offer new flips
+        for s in range(ctr[0]):
+            cand[s] = nxt_cand[s]
+            nxt_cand[s] = False
+    return tets, nbr, lk, parent, alive, counts

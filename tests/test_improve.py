@@ -1,0 +1,130 @@
+"""The cycle loop: invariants on real shapes, the paper's Figure 1, rollback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from odt_cli.engine.improve import ImproveOptions, improve
+from odt_cli.engine.invariants import violations
+from odt_cli.engine.mesh import TetMesh
+from odt_cli.engine.quality import radius_ratios
+
+from .conftest import carved_two_region, random_cube
+from .independent import radius_ratio_by_solve
+
+
+def region_volumes(mesh: TetMesh) -> np.ndarray:
+    tp = mesh.points[mesh.tets]
+    vol = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])) / 6.0
+    return np.bincount(mesh.regions, weights=vol)
+
+
+def sorted_faces(mesh: TetMesh, mask: np.ndarray) -> set[tuple[int, ...]]:
+    t, k = np.nonzero(mask)
+    faces = np.sort(mesh.tets[t[:, None], np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[k]], axis=1)
+    return {tuple(f) for f in faces}
+
+
+def assert_invariants(before: TetMesh, after: TetMesh) -> None:
+    """Every invariant, computed here without the engine's own checker."""
+    assert after.n_points == before.n_points
+    fixed = ~before.free_vertex_mask
+    assert np.array_equal(after.points[fixed], before.points[fixed])
+    tp = after.points[after.tets]
+    assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) > 0).all()
+    assert np.allclose(region_volumes(after), region_volumes(before), rtol=1e-9, atol=0)
+    # boundary faces (used once) and interface faces (regions differ) unchanged
+    assert sorted_faces(after, after.neighbors < 0) == sorted_faces(before, before.neighbors < 0)
+    nb_b, nb_a = before.neighbors, after.neighbors
+    ifc_b = (nb_b >= 0) & (before.regions[:, None] != before.regions[np.maximum(nb_b, 0)])
+    ifc_a = (nb_a >= 0) & (after.regions[:, None] != after.regions[np.maximum(nb_a, 0)])
+    assert sorted_faces(after, ifc_a) == sorted_faces(before, ifc_b)
+    assert violations(before, after) == []
+
+
+def test_two_region_nonconvex_mesh_keeps_every_invariant():
+    mesh = carved_two_region(800, seed=21)
+    result = improve(mesh, ImproveOptions(cycles=4, check_every_cycle=True))
+    assert_invariants(mesh, result.mesh)
+    assert result.after.radius_ratio_min >= result.before.radius_ratio_min
+    assert result.after.radius_ratio_mean > result.before.radius_ratio_mean + 0.1
+    # the material tag follows its tets
+    assert np.array_equal(result.mesh.cell_data["material"], result.mesh.regions + 1) or (
+        len(np.unique(result.mesh.cell_data["material"])) == 2
+    )
+    rho = radius_ratio_by_solve(result.mesh.points[result.mesh.tets])
+    assert result.after.radius_ratio_min == pytest.approx(rho.min(), rel=1e-6)
+
+
+def test_paper_figure1_case():
+    # Delaunay of random points in a cube, stored in scipy's mixed orientation
+    mesh = TetMesh.from_arrays(*random_cube(1500, seed=22))
+    assert mesh.n_reoriented > 0
+    result = improve(mesh, ImproveOptions(cycles=10))
+    assert result.history[0].illegal > 0
+    assert result.history[0].fallback > 0
+    assert_invariants(mesh, result.mesh)
+    assert result.after.radius_ratio_mean >= 0.80
+    assert result.after.below == 0
+    # the paper alone: valid too, and the mean rises (Table 1's trend)
+    paper = improve(mesh, ImproveOptions(cycles=10, quality_phase=False))
+    assert paper.history[0].illegal > 0
+    assert_invariants(mesh, paper.mesh)
+    assert paper.after.radius_ratio_mean > paper.before.radius_ratio_mean + 0.15
+
+
+def test_quality_phase_raises_the_worst_tet():
+    mesh = TetMesh.from_arrays(*random_cube(1000, seed=23))
+    plain = improve(mesh, ImproveOptions(cycles=5, quality_phase=False))
+    full = improve(mesh, ImproveOptions(cycles=5))
+    assert full.after.radius_ratio_min > max(plain.after.radius_ratio_min, 0.2)
+    assert full.after.dihedral_min_deg > plain.after.dihedral_min_deg
+
+
+def test_fallback_reject_is_the_papers_simplest_strategy():
+    mesh = TetMesh.from_arrays(*random_cube(800, seed=24))
+    result = improve(mesh, ImproveOptions(cycles=2, fallback="reject", quality_phase=False))
+    assert all(c.fallback == 0 and c.kept == c.illegal for c in result.history)
+    assert_invariants(mesh, result.mesh)
+
+
+def test_runs_are_deterministic_per_seed():
+    mesh = carved_two_region(400, seed=25)
+    a = improve(mesh, ImproveOptions(cycles=3, seed=5))
+    b = improve(mesh, ImproveOptions(cycles=3, seed=5))
+    assert np.array_equal(a.mesh.points, b.mesh.points)
+    assert np.array_equal(a.mesh.tets, b.mesh.tets)
+
+
+def test_violations_are_detected():
+    mesh = carved_two_region(300, seed=26)
+    assert violations(mesh, mesh) == []
+    fixed = np.flatnonzero(~mesh.free_vertex_mask)[0]
+    moved = mesh.points.copy()
+    moved[fixed] += 1e-3
+    assert any("constrained vertices moved" in p for p in violations(mesh, mesh.with_points(moved)))
+    inverted = mesh.tets.copy()
+    inverted[0] = inverted[0, [0, 1, 3, 2]]
+    bad = mesh.with_tets(inverted, np.arange(mesh.n_tets))
+    assert any("inverted" in p for p in violations(mesh, bad))
+    dropped = mesh.with_tets(mesh.tets[1:], np.arange(1, mesh.n_tets))
+    assert any("volume" in p or "constrained faces" in p for p in violations(mesh, dropped))
+
+
+@settings(derandomize=True, deadline=None, max_examples=8)
+@given(seed=st.integers(0, 10_000), n=st.integers(60, 300), carve=st.booleans())
+def test_improve_keeps_invariants_on_random_meshes(seed, n, carve):
+    mesh = carved_two_region(n, seed) if carve else TetMesh.from_arrays(*random_cube(n, seed))
+    quality_phase = seed % 2 == 0
+    opts = ImproveOptions(cycles=2, check_every_cycle=True, seed=seed, quality_phase=quality_phase)
+    result = improve(mesh, opts)
+    assert_invariants(mesh, result.mesh)
+    if not quality_phase:
+        return
+    assert result.after.radius_ratio_min >= result.before.radius_ratio_min
+    assert radius_ratios(result.mesh.points[result.mesh.tets]).min() == pytest.approx(
+        result.after.radius_ratio_min
+    )
