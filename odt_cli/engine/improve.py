@@ -56,6 +56,7 @@ QUALITY_CHOICES = {
     "radius-ratio": ("radius_ratio", "radius_ratio", "radius_ratio"),
     "dihedral": ("min_sine", "min_sine", "dihedral"),
     "mean-ratio": ("mean_ratio", "mean_ratio", "mean_ratio"),
+    "combined": ("combined", "radius_ratio", "combined"),
 }
 
 
@@ -77,12 +78,17 @@ class ImproveOptions:
         Run the sliver-removal phase (beyond the paper).
     quality : {"radius-ratio", "dihedral", "mean-ratio"}
         What the quality phase maximises.
+    sliver_limit : float
+        In every cycle, tets below this quality are repaired (quality flips and
+        optimisation of their vertices).
     worst_fraction : float
-        The quality phase optimises the vertices of tets whose quality is below
+        The final phase optimises the vertices of tets whose quality is below
         ``max(worst_floor, this quantile)``.
     worst_floor : float
     polish_rounds : int
         Rounds of the final polish.
+    polish_below : float
+        The polish moves the vertices whose star holds a tet below this quality.
     threshold : float
         The report's "below" threshold (radius ratio).
     seed : int or None
@@ -97,10 +103,11 @@ class ImproveOptions:
     fallback: str = "chaos-bfgs"
     quality_phase: bool = True
     quality: str = "radius-ratio"
+    sliver_limit: float = 0.2
     worst_fraction: float = 0.02
     worst_floor: float = 0.5
     polish_rounds: int = 4
-    interleave: bool = True
+    polish_below: float = 1.0
     threshold: float = 0.01
     seed: int | None = 0
     check_every_cycle: bool = False
@@ -237,8 +244,8 @@ def improve(
             flip_to_delaunay(state.points, state.tets, state.locked, neighbors=state.neighbors)
         )
         q_flips = optimized = 0
-        if opts.quality_phase and (opts.interleave or cycle == opts.cycles):
-            q_flips, optimized = _quality_round(state, movable, opts, full=True)
+        if opts.quality_phase:
+            q_flips, optimized = _repair(state, movable, opts, limit=opts.sliver_limit)
         problem = _cheap_check(state, n_locked)
         if not problem and opts.check_every_cycle:
             problem = "; ".join(violations(mesh, _to_mesh(mesh, state)))
@@ -310,23 +317,34 @@ def improve(
     )
 
 
-def _quality_round(
-    state: _State, movable: BoolArray, opts: ImproveOptions, *, full: bool
+def _repair(
+    state: _State, movable: BoolArray, opts: ImproveOptions, *, limit: float | None
 ) -> tuple[int, int]:
-    """Quality flips, then optimise the worst tets' vertices, then flips again."""
-    q_name, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    measure = METRICS[q_name]
+    """Quality flips around the tets below ``limit``, optimise their vertices, flip.
+
+    ``limit=None`` takes every tet for the first flips and ``max(worst_floor,
+    the worst_fraction quantile)`` as the limit of the optimisation.
+    """
+    _, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
+    measure = METRICS[QUALITY_CHOICES[opts.quality][0]]
+    q = measure(state.points[state.tets])
+    if limit is None:
+        candidates = None
+        limit = max(opts.worst_floor, float(np.quantile(q, opts.worst_fraction)))
+    else:
+        candidates = q < limit
     flips = 0
-    if full:
+    if candidates is None or candidates.any():
         flips += state.flipped(
             flip_to_quality(
-                state.points, state.tets, state.locked,
-                neighbors=state.neighbors, metric=flip_metric,
+                state.points, state.tets, state.locked, neighbors=state.neighbors,
+                metric=flip_metric, candidate_mask=candidates,
             )
         )
-    q = measure(state.points[state.tets])
-    limit = max(opts.worst_floor, float(np.quantile(q, opts.worst_fraction)))
+        q = measure(state.points[state.tets])
     bad = q < limit
+    if not bad.any():
+        return flips, 0
     vs = np.unique(state.tets[bad])
     vs = vs[movable[vs]]
     # worst first: each vertex's key is the worst quality among its tets
@@ -335,25 +353,27 @@ def _quality_round(
     vs = vs[np.argsort(worst[vs], kind="stable")]
     opt = optimize_vertices(state.points, state.tets, vs, metric=opt_metric)
     state.points = opt.points
-    candidates = measure(state.points[state.tets]) < limit
     flips += state.flipped(
         flip_to_quality(
             state.points, state.tets, state.locked, neighbors=state.neighbors,
-            metric=flip_metric, candidate_mask=candidates,
+            metric=flip_metric, candidate_mask=measure(state.points[state.tets]) < limit,
         )
     )
     return flips, opt.moved
 
 
 def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
-    """Final rounds: raise each star's total quality, then fix the worst again."""
-    q_name, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    measure = METRICS[q_name]
-    free_idx = np.flatnonzero(movable)
+    """The final phase: fix the worst tets, then raise each star's total quality."""
+    _, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
+    measure = METRICS[QUALITY_CHOICES[opts.quality][0]]
+    _repair(state, movable, opts, limit=None)
     for _ in range(opts.polish_rounds):
-        floor = float(measure(state.points[state.tets]).min())
+        q = measure(state.points[state.tets])
+        star_min = np.full(len(state.points), np.inf)
+        np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
+        vs = np.flatnonzero(movable & (star_min < opts.polish_below))
         res = smooth_mean_quality(
-            state.points, state.tets, free_idx, metric=opt_metric, floor=max(floor, 0.0)
+            state.points, state.tets, vs, metric=opt_metric, floor=max(float(q.min()), 0.0)
         )
         state.points = res.points
         state.flipped(
@@ -362,7 +382,7 @@ def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
                 neighbors=state.neighbors, metric=flip_metric,
             )
         )
-        _quality_round(state, movable, opts, full=False)
+    _repair(state, movable, opts, limit=None)
 
 
 def _cheap_check(state: _State, n_locked: int) -> str:

@@ -142,9 +142,18 @@ def corner_quality(
         return corner_min_sine(p0, p1, p2, p3)
     if metric == 2:
         return corner_mean_ratio(p0, p1, p2, p3)
+    if metric == 3:
+        return min(corner_min_sine(p0, p1, p2, p3), _signed_rho(p0, p1, p2, p3))
+    return _signed_rho(p0, p1, p2, p3)
+
+
+@numba.njit(cache=True, inline="always")
+def _signed_rho(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
+) -> float:  # pragma: no cover - compiled
     q = corner_radius_ratio(p0, p1, p2, p3)
     return q if corner_volume6(p0, p1, p2, p3) > 0 else -q
 
 
 # Metric names as the CLI spells them, to the ids the kernels take.
-METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2}
+METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2, "combined": 3}
