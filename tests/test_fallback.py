@@ -515,3 +515,16 @@ def test_bad_arguments() -> None:
         mesh.solve(interior, alpha=-1.0)
     with pytest.raises(ValueError):
         solve_fallback(mesh.points[:, :2], mesh.tets, mesh.indptr, mesh.indices, [0])
+
+
+def test_inconsistent_star_data_leave_the_vertex_alone() -> None:
+    mesh, interior = delaunay_mesh(40, seed=11)
+    v = interior[0]
+    foreign = np.nonzero(~np.any(mesh.tets == v, axis=1))[0][0]
+    for bogus in (foreign, len(mesh.tets) + 5, -3):
+        indices = mesh.indices.copy()
+        indices[mesh.indptr[v]] = bogus
+        res = solve_fallback(mesh.points, mesh.tets, mesh.indptr, indices, [v], rng=0)
+        assert not res.success_mask[0]
+        np.testing.assert_array_equal(res.positions[0], mesh.points[v])
+        assert np.isnan(res.energy_before[0])

@@ -133,7 +133,9 @@ class FallbackResult:
         True where a strictly feasible optimum was found and it differs from the
         old position.
     energy_before : (p,) float64
-        Local energy ``E`` (eq. 7) at the old position.
+        Local energy ``E`` (eq. 7) at the old position (0 for an empty star, NaN
+        when the star data are inconsistent (a listed tet without the vertex,
+        indices out of range) or the link has no extent).
     energy_after : (p,) float64
         Local energy ``E`` at the returned position.
     """
@@ -383,6 +385,8 @@ def _solve_one(
     out_e1[iv] = np.nan
     lo = indptr[v]
     nt = indptr[v + 1] - lo
+    if lo < 0 or lo + nt > indices.shape[0]:
+        return  # inconsistent CSR data: energies stay NaN
     if nt <= 0:
         out_e0[iv] = 0.0  # empty star: E is an empty sum; nothing to optimise
         out_e1[iv] = 0.0
@@ -395,10 +399,17 @@ def _solve_one(
     valid = True
     for j in range(nt):
         t = indices[lo + j]
+        if t < 0 or t >= tets.shape[0]:
+            valid = False
+            break
         a = -1
         for k in range(4):
-            if tets[t, k] == v:
+            w = tets[t, k]
+            if w == v:
                 a = k
+            if w < 0 or w >= points.shape[0]:
+                a = -2
+                break
         if a < 0:
             valid = False
             break

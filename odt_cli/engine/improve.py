@@ -41,7 +41,7 @@ from .invariants import violations
 from .mesh import TetMesh
 from .odt import smooth_odt
 from .optimize import optimize_vertices, smooth_mean_quality
-from .quality import METRICS, QualitySummary, radius_ratios, summarize
+from .quality import METRICS, QualitySummary, min_sines, radius_ratios, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
 
 logger = logging.getLogger(__name__)
@@ -318,15 +318,21 @@ def improve(
 
 
 def _repair(
-    state: _State, movable: BoolArray, opts: ImproveOptions, *, limit: float | None
+    state: _State,
+    movable: BoolArray,
+    opts: ImproveOptions,
+    *,
+    limit: float | None,
+    quality: str | None = None,
 ) -> tuple[int, int]:
     """Quality flips around the tets below ``limit``, optimise their vertices, flip.
 
     ``limit=None`` takes every tet for the first flips and ``max(worst_floor,
-    the worst_fraction quantile)`` as the limit of the optimisation.
+    the worst_fraction quantile)`` as the limit of the optimisation.  ``quality``
+    overrides ``opts.quality`` (a key of ``QUALITY_CHOICES``).
     """
-    _, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    measure = METRICS[QUALITY_CHOICES[opts.quality][0]]
+    q_name, flip_metric, opt_metric = QUALITY_CHOICES[quality or opts.quality]
+    measure = METRICS[q_name]
     q = measure(state.points[state.tets])
     if limit is None:
         candidates = None
@@ -362,18 +368,33 @@ def _repair(
     return flips, opt.moved
 
 
+# Dihedral angles outside [35, 145] degrees have a sine below sin(35 deg); the final
+# phase repairs the tets whose min_sine (sine over the regular tet's) is below this.
+DIHEDRAL_REPAIR = float(np.sin(np.radians(35.0)) / (2.0 * np.sqrt(2.0) / 3.0))
+
+
 def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
-    """The final phase: fix the worst tets, then raise each star's total quality."""
-    _, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    measure = METRICS[QUALITY_CHOICES[opts.quality][0]]
+    """The final phase: fix the worst tets, then raise each star's total quality.
+
+    The polish never lowers the minimum quality nor the minimum dihedral sine (its
+    floors are the current minima), so it runs last: optimising the worst tets'
+    stars after it would trade mean for a minimum that is already there.
+    """
+    q_name, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
+    measure = METRICS[q_name]
     _repair(state, movable, opts, limit=None)
+    # slivers and needles are gone; small and large dihedral angles may remain
+    _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
     for _ in range(opts.polish_rounds):
-        q = measure(state.points[state.tets])
+        tp = state.points[state.tets]
+        q = measure(tp)
         star_min = np.full(len(state.points), np.inf)
         np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
         vs = np.flatnonzero(movable & (star_min < opts.polish_below))
         res = smooth_mean_quality(
-            state.points, state.tets, vs, metric=opt_metric, floor=max(float(q.min()), 0.0)
+            state.points, state.tets, vs, metric=opt_metric,
+            floor=max(float(q.min()), opts.worst_floor),
+            guard="dihedral", guard_floor=max(float(min_sines(tp).min()), DIHEDRAL_REPAIR),
         )
         state.points = res.points
         state.flipped(
@@ -382,7 +403,6 @@ def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
                 neighbors=state.neighbors, metric=flip_metric,
             )
         )
-    _repair(state, movable, opts, limit=None)
 
 
 def _cheap_check(state: _State, n_locked: int) -> str:

@@ -244,15 +244,24 @@ def _star_sum(
     v: int,
     x: np.ndarray,
     metric: int,
-) -> tuple[float, float]:  # pragma: no cover - compiled
+    guard: int,
+    with_guard: bool,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Total and minimum of ``metric`` over the star, and minimum of ``guard``."""
     total = 0.0
     worst = np.inf
+    worst_guard = np.inf
     for j in range(start, stop):
-        q = _tet_quality_at(points, tets, indices[j], v, x, metric)
+        t = indices[j]
+        q = _tet_quality_at(points, tets, t, v, x, metric)
         total += q
         if q < worst:
             worst = q
-    return total, worst
+        if with_guard:
+            qg = _tet_quality_at(points, tets, t, v, x, guard)
+            if qg < worst_guard:
+                worst_guard = qg
+    return total, worst, worst_guard
 
 
 @numba.njit(cache=True)
@@ -265,8 +274,15 @@ def _mean_kernel(
     metric: int,
     max_steps: int,
     floor: float,
+    guard: int,
+    guard_floor: float,
 ) -> int:  # pragma: no cover - compiled
-    """Gradient ascent of the star's total quality, keeping its minimum >= floor."""
+    """Gradient ascent of the star's total quality under two floors.
+
+    A step is taken only if the star's minimum of ``metric`` stays at least
+    ``min(its old value, floor)`` and its minimum of ``guard`` at least
+    ``min(its old value, guard_floor)``.
+    """
     moved = 0
     x = np.empty(3)
     xt = np.empty(3)
@@ -291,20 +307,21 @@ def _mean_kernel(
                     count += 1
         scale /= count
         fd = 1e-6 * scale
-        s0, w0 = _star_sum(points, tets, indices, start, stop, v, x, metric)
+        s0, w0, g0 = _star_sum(points, tets, indices, start, stop, v, x, metric, guard, True)
         if w0 <= 0.0:
             continue
         limit = min(w0, floor)
+        guard_limit = min(g0, guard_floor)
         step = 0.05 * scale
         improved = False
         for _ in range(max_steps):
             for c in range(3):
                 xt[:] = x
                 xt[c] = x[c] + fd
-                sp, _w = _star_sum(points, tets, indices, start, stop, v, xt, metric)
-                xt[c] = x[c] - fd
-                sm, _w = _star_sum(points, tets, indices, start, stop, v, xt, metric)
-                g[c] = (sp - sm) / (2.0 * fd)
+                sp, _w, _g = _star_sum(
+                    points, tets, indices, start, stop, v, xt, metric, guard, False
+                )
+                g[c] = (sp - s0) / fd
             norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
             if norm * scale < 1e-9:
                 break
@@ -313,8 +330,10 @@ def _mean_kernel(
             while trial > 1e-4 * scale:
                 for c in range(3):
                     xt[c] = x[c] + trial * g[c] / norm
-                sn, wn = _star_sum(points, tets, indices, start, stop, v, xt, metric)
-                if sn > s0 + 1e-12 and wn >= limit:
+                sn, wn, gn = _star_sum(
+                    points, tets, indices, start, stop, v, xt, metric, guard, True
+                )
+                if sn > s0 + 1e-12 and wn >= limit and gn >= guard_limit:
                     x[:] = xt
                     s0 = sn
                     accepted = True
@@ -338,11 +357,33 @@ def smooth_mean_quality(
     metric: str = "radius_ratio",
     max_steps: int = 5,
     floor: float = 0.3,
+    guard: str = "dihedral",
+    guard_floor: float = 0.0,
 ) -> OptimizeResult:
     """Move each listed vertex to raise the total quality of its star.
 
-    A step is taken only if the star's minimum stays at least ``min(old, floor)``.
+    Gauss-Seidel gradient ascent (forward differences) of the sum of ``metric``
+    over each star.  A step is taken only if the star's minimum ``metric`` stays
+    at least ``min(old, floor)`` and its minimum ``guard`` at least
+    ``min(old, guard_floor)``: with the floors at the mesh's current minima,
+    neither worst figure can drop.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+    vertex_idx : (p,) int64
+    metric, guard : {"radius_ratio", "dihedral", "mean_ratio", "combined"}
+    max_steps : int
+    floor, guard_floor : float
+
+    Returns
+    -------
+    OptimizeResult
     """
+    for name in (metric, guard):
+        if name not in METRIC_IDS:
+            raise ValueError(f"metric must be one of {sorted(METRIC_IDS)}, got {name!r}")
     pts = np.array(points, dtype=np.float64)
     if len(vertex_idx) == 0:
         return OptimizeResult(pts, 0)
@@ -356,5 +397,7 @@ def smooth_mean_quality(
         METRIC_IDS[metric],
         max_steps,
         floor,
+        METRIC_IDS[guard],
+        guard_floor,
     )
     return OptimizeResult(pts, int(moved))
