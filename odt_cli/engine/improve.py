@@ -41,7 +41,8 @@ from .invariants import violations
 from .mesh import TetMesh
 from .odt import smooth_odt
 from .optimize import optimize_vertices, smooth_mean_quality
-from .quality import METRICS, QualitySummary, min_sines, radius_ratios, summarize
+from .kernels import METRIC_IDS, tet_qualities
+from .quality import QualitySummary, radius_ratios, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
 
 logger = logging.getLogger(__name__)
@@ -50,13 +51,13 @@ FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-# CLI spelling of --quality -> (metric of quality.METRICS, of the flip kernel,
-# of the optimisation kernels)
+# CLI spelling of --quality -> (metric of the flip kernel, of the compiled
+# measures and optimisation kernels, ``kernels.METRIC_IDS``)
 QUALITY_CHOICES = {
-    "radius-ratio": ("radius_ratio", "radius_ratio", "radius_ratio"),
-    "dihedral": ("min_sine", "min_sine", "dihedral"),
-    "mean-ratio": ("mean_ratio", "mean_ratio", "mean_ratio"),
-    "combined": ("combined", "radius_ratio", "combined"),
+    "radius-ratio": ("radius_ratio", "radius_ratio"),
+    "dihedral": ("min_sine", "dihedral"),
+    "mean-ratio": ("mean_ratio", "mean_ratio"),
+    "combined": ("radius_ratio", "combined"),
 }
 
 
@@ -179,6 +180,10 @@ class _State:
     neighbors: IndexArray
     parent: IndexArray  # into the tets of the input mesh
 
+    def qualities(self, metric: str) -> FloatArray:
+        """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names)."""
+        return tet_qualities(self.points, self.tets, METRIC_IDS[metric])
+
     def flipped(self, result: object) -> int:
         self.tets = result.tets  # type: ignore[attr-defined]
         self.locked = result.locked  # type: ignore[attr-defined]
@@ -256,7 +261,7 @@ def improve(
             _restore(state, last_good)
             break
         last_good = _snapshot(state)
-        rho = radius_ratios(state.points[state.tets])
+        rho = state.qualities("radius_ratio")
         record = CycleRecord(
             cycle=cycle,
             moved=smooth.moved,
@@ -331,9 +336,8 @@ def _repair(
     the worst_fraction quantile)`` as the limit of the optimisation.  ``quality``
     overrides ``opts.quality`` (a key of ``QUALITY_CHOICES``).
     """
-    q_name, flip_metric, opt_metric = QUALITY_CHOICES[quality or opts.quality]
-    measure = METRICS[q_name]
-    q = measure(state.points[state.tets])
+    flip_metric, opt_metric = QUALITY_CHOICES[quality or opts.quality]
+    q = state.qualities(opt_metric)
     if limit is None:
         candidates = None
         limit = max(opts.worst_floor, float(np.quantile(q, opts.worst_fraction)))
@@ -347,7 +351,7 @@ def _repair(
                 metric=flip_metric, candidate_mask=candidates,
             )
         )
-        q = measure(state.points[state.tets])
+        q = state.qualities(opt_metric)
     bad = q < limit
     if not bad.any():
         return flips, 0
@@ -362,7 +366,7 @@ def _repair(
     flips += state.flipped(
         flip_to_quality(
             state.points, state.tets, state.locked, neighbors=state.neighbors,
-            metric=flip_metric, candidate_mask=measure(state.points[state.tets]) < limit,
+            metric=flip_metric, candidate_mask=state.qualities(opt_metric) < limit,
         )
     )
     return flips, opt.moved
@@ -380,21 +384,20 @@ def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
     floors are the current minima), so it runs last: optimising the worst tets'
     stars after it would trade mean for a minimum that is already there.
     """
-    q_name, flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    measure = METRICS[q_name]
+    flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
     _repair(state, movable, opts, limit=None)
     # slivers and needles are gone; small and large dihedral angles may remain
     _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
     for _ in range(opts.polish_rounds):
-        tp = state.points[state.tets]
-        q = measure(tp)
+        q = state.qualities(opt_metric)
         star_min = np.full(len(state.points), np.inf)
         np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
         vs = np.flatnonzero(movable & (star_min < opts.polish_below))
         res = smooth_mean_quality(
             state.points, state.tets, vs, metric=opt_metric,
             floor=max(float(q.min()), opts.worst_floor),
-            guard="dihedral", guard_floor=max(float(min_sines(tp).min()), DIHEDRAL_REPAIR),
+            guard="dihedral",
+            guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),
         )
         state.points = res.points
         state.flipped(

@@ -157,3 +157,105 @@ def _signed_rho(
 
 # Metric names as the CLI spells them, to the ids the kernels take.
 METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2, "combined": 3}
+
+
+@numba.njit(cache=True, inline="always")
+def others_of(
+    tets: np.ndarray, t: int, k: int
+) -> tuple[int, int, int]:  # pragma: no cover - compiled
+    """The corners of tet ``t`` other than local ``k``, ordered so that
+    (corner k, a, b, c) is an even permutation (same orientation)."""
+    if k == 0:
+        return tets[t, 1], tets[t, 2], tets[t, 3]
+    if k == 1:
+        return tets[t, 0], tets[t, 3], tets[t, 2]
+    if k == 2:
+        return tets[t, 0], tets[t, 1], tets[t, 3]
+    return tets[t, 0], tets[t, 2], tets[t, 1]
+
+
+@numba.njit(cache=True)
+def rho_and_gradient(
+    x: np.ndarray, pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, grad: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Radius ratio of (x, pa, pb, pc) and, into ``grad``, its gradient in ``x``.
+
+    With ``a, b, c`` the edges from ``x``, ``D = a . (b x c)`` and the far face's
+    doubled normal ``G = (b - a) x (c - a)``: ``dD/dx = -G``; the circumcentre
+    offset is ``u = N / (2 D)`` and implicit differentiation of the circumcentre
+    equations gives ``dR/dx = u (2 w . u - 1) / R`` with ``w = G / (2 D)``; a face
+    ``(x, p, q)`` of doubled normal ``m`` has ``dA/dx = (p - q) x m / (2 |m|)``.
+    Then ``rho = 3 D / (2 S R)`` and ``grad rho = rho (D'/D - S'/S - R'/R)``.
+    Returns -1 (and a zero gradient) when the tet is flat or inverted.
+    """
+    ax, ay, az = pa[0] - x[0], pa[1] - x[1], pa[2] - x[2]
+    bx, by, bz = pb[0] - x[0], pb[1] - x[1], pb[2] - x[2]
+    cx, cy, cz = pc[0] - x[0], pc[1] - x[1], pc[2] - x[2]
+    bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+    cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
+    abx, aby, abz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    d = ax * bcx + ay * bcy + az * bcz
+    grad[0] = grad[1] = grad[2] = 0.0
+    if not d > 0.0:
+        return -1.0
+    gx, gy, gz = bcx + cax + abx, bcy + cay + aby, bcz + caz + abz
+    la, lb, lc = ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz, cx * cx + cy * cy + cz * cz
+    ux = (la * bcx + lb * cax + lc * abx) / (2.0 * d)
+    uy = (la * bcy + lb * cay + lc * aby) / (2.0 * d)
+    uz = (la * bcz + lb * caz + lc * abz) / (2.0 * d)
+    r = np.sqrt(ux * ux + uy * uy + uz * uz)
+    nab = np.sqrt(abx * abx + aby * aby + abz * abz)
+    nbc = np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)
+    nca = np.sqrt(cax * cax + cay * cay + caz * caz)
+    ng = np.sqrt(gx * gx + gy * gy + gz * gz)
+    s = 0.5 * (nab + nbc + nca + ng)
+    if r <= 0.0 or s <= 0.0 or nab <= 0.0 or nbc <= 0.0 or nca <= 0.0:
+        return -1.0
+    rho = min(3.0 * d / (2.0 * s * r), 1.0)
+    wu = (gx * ux + gy * uy + gz * uz) / (2.0 * d)
+    fr = (2.0 * wu - 1.0) / (r * r)  # dR/dx / R = u * fr
+    # dS/dx: faces (x, pa, pb), (x, pb, pc), (x, pc, pa) with normals ab, bc, ca
+    sx = ((ay - by) * abz - (az - bz) * aby) / nab
+    sy = ((az - bz) * abx - (ax - bx) * abz) / nab
+    sz = ((ax - bx) * aby - (ay - by) * abx) / nab
+    sx += ((by - cy) * bcz - (bz - cz) * bcy) / nbc
+    sy += ((bz - cz) * bcx - (bx - cx) * bcz) / nbc
+    sz += ((bx - cx) * bcy - (by - cy) * bcx) / nbc
+    sx += ((cy - ay) * caz - (cz - az) * cay) / nca
+    sy += ((cz - az) * cax - (cx - ax) * caz) / nca
+    sz += ((cx - ax) * cay - (cy - ay) * cax) / nca
+    inv_s = 0.5 / s  # dA = (p - q) x m / (2 |m|)
+    grad[0] = rho * (-gx / d - sx * inv_s - ux * fr)
+    grad[1] = rho * (-gy / d - sy * inv_s - uy * fr)
+    grad[2] = rho * (-gz / d - sz * inv_s - uz * fr)
+    return rho
+
+
+@numba.njit(cache=True, parallel=True)
+def tet_qualities(
+    points: np.ndarray, tets: np.ndarray, metric: int
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Signed quality of every tet by metric id (see ``METRIC_IDS``)."""
+    m = tets.shape[0]
+    out = np.empty(m)
+    for t in numba.prange(m):
+        out[t] = corner_quality(
+            metric,
+            points[tets[t, 0]],
+            points[tets[t, 1]],
+            points[tets[t, 2]],
+            points[tets[t, 3]],
+        )
+    return out
+
+
+@numba.njit(cache=True)
+def fill_stars(flat: np.ndarray, indptr: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """Tet of each (vertex, slot) entry, bucketed by vertex (counting sort)."""
+    fill = indptr[:-1].copy()
+    out = np.empty(len(flat), dtype=np.int64)
+    for i in range(len(flat)):
+        v = flat[i]
+        out[fill[v]] = i // 4
+        fill[v] += 1
+    return out

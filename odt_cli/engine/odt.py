@@ -29,7 +29,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import corner_radius_ratio, corner_volume6, longest_edge2
+from .kernels import corner_radius_ratio, corner_volume6, longest_edge2, others_of
 from .quality import radius_ratios
 from .topology import TET_EDGES, TET_FACES, vertex_tets
 
@@ -243,62 +243,65 @@ def _sweep_kernel(
     ``points`` is updated in place vertex after vertex, so each vertex sees the
     new positions of those before it.
     """
+    max_star = 1
+    for v in vertex_idx:
+        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    link = np.empty((max_star, 3), dtype=np.int64)
     x_new = np.empty(3)
     for pos in range(len(vertex_idx)):
         v = vertex_idx[pos]
         start, stop = indptr[v], indptr[v + 1]
+        n = stop - start
+        vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
         omega = 0.0
         gx = gy = gz = 0.0
         lo0 = lo1 = lo2 = np.inf
         hi0 = hi1 = hi2 = -np.inf
-        for j in range(start, stop):
-            t = indices[j]
-            # rotate the tet so v comes first, keeping orientation
+        for j in range(n):
+            t = indices[start + j]
             k = 0
             while tets[t, k] != v:
                 k += 1
-            a, b, c = _others(tets, t, k)
-            pv, pa, pb, pc = points[v], points[a], points[b], points[c]
-            vol = corner_volume6(pv, pa, pb, pc) / 6.0
-            omega += vol
+            a, b, c = others_of(tets, t, k)
+            link[j, 0], link[j, 1], link[j, 2] = a, b, c
+            ax, ay, az = points[a, 0] - vx, points[a, 1] - vy, points[a, 2] - vz
+            bx, by, bz = points[b, 0] - vx, points[b, 1] - vy, points[b, 2] - vz
+            cx, cy, cz = points[c, 0] - vx, points[c, 1] - vy, points[c, 2] - vz
+            omega += (
+                ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+            ) / 6.0
             # grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
-            ux, uy, uz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
-            wx, wy, wz = pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]
-            nx = (uz * wy - uy * wz) / 6.0
-            ny = (ux * wz - uz * wx) / 6.0
-            nz = (uy * wx - ux * wy) / 6.0
-            s = 0.0
-            for q in (pa, pb, pc):
-                s += (pv[0] - q[0]) ** 2 + (pv[1] - q[1]) ** 2 + (pv[2] - q[2]) ** 2
-                lo0, hi0 = min(lo0, q[0]), max(hi0, q[0])
-                lo1, hi1 = min(lo1, q[1]), max(hi1, q[1])
-                lo2, hi2 = min(lo2, q[2]), max(hi2, q[2])
-            gx += nx * s
-            gy += ny * s
-            gz += nz * s
+            ux, uy, uz = bx - ax, by - ay, bz - az
+            wx, wy, wz = cx - ax, cy - ay, cz - az
+            s = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz
+            s += cx * cx + cy * cy + cz * cz
+            gx += (uz * wy - uy * wz) * s / 6.0
+            gy += (ux * wz - uz * wx) * s / 6.0
+            gz += (uy * wx - ux * wy) * s / 6.0
+            lo0 = min(lo0, ax, bx, cx)
+            hi0 = max(hi0, ax, bx, cx)
+            lo1 = min(lo1, ay, by, cy)
+            hi1 = max(hi1, ay, by, cy)
+            lo2 = min(lo2, az, bz, cz)
+            hi2 = max(hi2, az, bz, cz)
         if not omega > 0.0:
             outcome[pos] = _STAYED
             continue
-        x_new[0] = points[v, 0] - gx / (2.0 * omega)
-        x_new[1] = points[v, 1] - gy / (2.0 * omega)
-        x_new[2] = points[v, 2] - gz / (2.0 * omega)
+        # formula (5)'s step, relative to x like the box
+        dx = -gx / (2.0 * omega)
+        dy = -gy / (2.0 * omega)
+        dz = -gz / (2.0 * omega)
         # step 2a: the container (bounding box of the star's outer vertices)
-        if not (
-            lo0 <= x_new[0] <= hi0 and lo1 <= x_new[1] <= hi1 and lo2 <= x_new[2] <= hi2
-        ):
+        if not (lo0 <= dx <= hi0 and lo1 <= dy <= hi1 and lo2 <= dz <= hi2):
             outcome[pos] = _ILLEGAL
             continue
+        x_new[0], x_new[1], x_new[2] = vx + dx, vy + dy, vz + dz
         # step 2b: signed volumes at x*, and the guard on the star's worst quality
         legal = True
         q_before = np.inf
         q_after = np.inf
-        for j in range(start, stop):
-            t = indices[j]
-            k = 0
-            while tets[t, k] != v:
-                k += 1
-            a, b, c = _others(tets, t, k)
-            pa, pb, pc = points[a], points[b], points[c]
+        for j in range(n):
+            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
             vol6 = corner_volume6(x_new, pa, pb, pc)
             if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
                 legal = False
@@ -314,18 +317,6 @@ def _sweep_kernel(
             continue
         points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
         outcome[pos] = _MOVED
-
-
-@numba.njit(cache=True, inline="always")
-def _others(tets: np.ndarray, t: int, k: int) -> tuple[int, int, int]:  # pragma: no cover
-    """The other three corners of tet t, ordered so (v, a, b, c) is positive."""
-    if k == 0:
-        return tets[t, 1], tets[t, 2], tets[t, 3]
-    if k == 1:
-        return tets[t, 0], tets[t, 3], tets[t, 2]
-    if k == 2:
-        return tets[t, 0], tets[t, 1], tets[t, 3]
-    return tets[t, 0], tets[t, 2], tets[t, 1]
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,15 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import METRIC_IDS, corner_quality
+from .kernels import (
+    METRIC_IDS,
+    corner_min_sine,
+    corner_quality,
+    corner_radius_ratio,
+    corner_volume6,
+    others_of,
+    rho_and_gradient,
+)
 from .topology import vertex_tets
 
 FloatArray = npt.NDArray[np.float64]
@@ -349,6 +357,119 @@ def _mean_kernel(
     return moved
 
 
+@numba.njit(cache=True)
+def _polish_rho_kernel(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    vertex_idx: np.ndarray,
+    max_steps: int,
+    floor: float,
+    guard_floor: float,
+) -> int:  # pragma: no cover - compiled
+    """``_mean_kernel`` for the radius ratio with the dihedral-sine guard, using the
+    analytic gradient of :func:`rho_and_gradient` (one pass per step instead of
+    three) and evaluating the guard only for a step that passes the rest."""
+    moved = 0
+    max_star = 1
+    for v in vertex_idx:
+        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    link = np.empty((max_star, 3), dtype=np.int64)
+    x = np.empty(3)
+    xt = np.empty(3)
+    g = np.empty(3)
+    gt = np.empty(3)
+    for v in vertex_idx:
+        start, stop = indptr[v], indptr[v + 1]
+        n = stop - start
+        if n == 0:
+            continue
+        scale = 0.0
+        for j in range(n):
+            t = indices[start + j]
+            k = 0
+            while tets[t, k] != v:
+                k += 1
+            a, b, c = others_of(tets, t, k)
+            link[j, 0], link[j, 1], link[j, 2] = a, b, c
+            for w in (a, b, c):
+                scale += np.sqrt(
+                    (points[w, 0] - points[v, 0]) ** 2
+                    + (points[w, 1] - points[v, 1]) ** 2
+                    + (points[w, 2] - points[v, 2]) ** 2
+                )
+        scale /= 3 * n
+        x[:] = points[v]
+        total = 0.0
+        worst = np.inf
+        worst_guard = np.inf
+        g[:] = 0.0
+        for j in range(n):
+            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+            q = rho_and_gradient(x, pa, pb, pc, gt)
+            total += q
+            worst = min(worst, q)
+            g += gt
+            worst_guard = min(worst_guard, corner_min_sine(x, pa, pb, pc))
+        if worst <= 0.0:
+            continue
+        limit = min(worst, floor)
+        guard_limit = min(worst_guard, guard_floor)
+        step = 0.05 * scale
+        improved = False
+        for _ in range(max_steps):
+            norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
+            if norm * scale < 1e-9:
+                break
+            trial = step
+            accepted = False
+            while trial > 1e-4 * scale:
+                for c in range(3):
+                    xt[c] = x[c] + trial * g[c] / norm
+                new_total = 0.0
+                new_worst = np.inf
+                for j in range(n):
+                    q = corner_radius_ratio(
+                        xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+                    )
+                    if corner_volume6(
+                        xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+                    ) <= 0.0:
+                        q = -1.0
+                    new_total += q
+                    new_worst = min(new_worst, q)
+                ok = new_total > total + 1e-12 and new_worst >= limit
+                if ok:
+                    for j in range(n):
+                        sn = corner_min_sine(
+                            xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+                        )
+                        if sn < guard_limit:
+                            ok = False
+                            break
+                if ok:
+                    x[:] = xt
+                    accepted = True
+                    break
+                trial *= 0.5
+            if not accepted:
+                break
+            improved = True
+            step = min(2.0 * trial, 0.2 * scale)
+            total = 0.0
+            g[:] = 0.0
+            for j in range(n):
+                total += rho_and_gradient(
+                    x, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]], gt
+                )
+                g += gt
+        if improved:
+            points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
+            moved += 1
+    return moved
+
+
 def smooth_mean_quality(
     points: FloatArray,
     tets: IndexArray,
@@ -388,6 +509,18 @@ def smooth_mean_quality(
     if len(vertex_idx) == 0:
         return OptimizeResult(pts, 0)
     indptr, indices = vertex_tets(tets, len(pts))
+    if metric == "radius_ratio" and guard == "dihedral":
+        moved = _polish_rho_kernel(
+            pts,
+            np.ascontiguousarray(tets, dtype=np.int64),
+            indptr,
+            indices,
+            np.asarray(vertex_idx, dtype=np.int64),
+            max_steps,
+            floor,
+            guard_floor,
+        )
+        return OptimizeResult(pts, int(moved))
     moved = _mean_kernel(
         pts,
         np.ascontiguousarray(tets, dtype=np.int64),

@@ -98,14 +98,15 @@ def vertex_tets(tets: IndexArray, n_points: int) -> tuple[IndexArray, IndexArray
     """Return the star of every vertex as a CSR pair ``(indptr, indices)``.
 
     ``indices[indptr[v]:indptr[v + 1]]`` are the tets containing vertex ``v``, in
-    increasing order.
+    increasing order.  A counting sort: linear in the number of tets.
     """
-    flat = tets.reshape(-1)
-    order = np.argsort(flat, kind="stable")
+    flat = np.ascontiguousarray(tets, dtype=np.int64).reshape(-1)
     counts = np.bincount(flat, minlength=n_points)
     indptr = np.zeros(n_points + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
-    return indptr, (order // 4).astype(np.int64)
+    from .kernels import fill_stars  # numba: only the engine needs it, not `stats`
+
+    return indptr, fill_stars(flat, indptr)
 
 
 def locked_face_mask(
