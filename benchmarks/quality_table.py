@@ -44,7 +44,12 @@ def default_inputs() -> list[Path]:
     for folder in (SHARED, SHARED / "extras", ROOT / "sample_meshes", HERE / "meshes"):
         if folder.is_dir():
             for path in sorted(folder.iterdir()):
-                if path.suffix in VOLUME_SUFFIXES and "_200k" not in path.name and "_445k" not in path.name and "_1m" not in path.name:
+                if (
+                    path.suffix in VOLUME_SUFFIXES
+                    and "_200k" not in path.name
+                    and "_445k" not in path.name
+                    and "_1m" not in path.name
+                ):
                     found.append(path)
     return found
 
@@ -53,8 +58,20 @@ def run_odt(args: list[str], in_path: Path, out_path: Path) -> dict[str, Any]:
     """One whole ``odt improve`` process; its JSON report, wall time and peak RSS."""
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "report.json"
-        cmd = [sys.executable, "-m", "odt_cli", "improve", str(in_path), str(out_path),
-               "--quiet", "--json", str(report), "--cycles", "10", *args]
+        cmd = [
+            sys.executable,
+            "-m",
+            "odt_cli",
+            "improve",
+            str(in_path),
+            str(out_path),
+            "--quiet",
+            "--json",
+            str(report),
+            "--cycles",
+            "10",
+            *args,
+        ]
         start = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         _, status, usage = os.wait4(proc.pid, 0)
@@ -64,7 +81,11 @@ def run_odt(args: list[str], in_path: Path, out_path: Path) -> dict[str, Any]:
         if code != 0:
             return {"error": f"exit {code}: {err.strip()[-200:]}"}
         data = json.loads(report.read_text())
-    return {"wall_seconds": wall, "peak_rss_mb": usage.ru_maxrss / 1024.0, "report": data}
+    return {
+        "wall_seconds": wall,
+        "peak_rss_mb": usage.ru_maxrss / 1024.0,
+        "report": data,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,7 +104,11 @@ def main(argv: list[str] | None = None) -> int:
         out_dir = Path(tmp)
         for in_path in inputs:
             ref = peers.read_tet_mesh(in_path)
-            raw = {"mesh": in_path.name, "run": "input", **peers.quality_summary(ref.points, ref.tets)}
+            raw = {
+                "mesh": in_path.name,
+                "run": "input",
+                **peers.quality_summary(ref.points, ref.tets),
+            }
             rows.append(raw)
             _print(raw, header=len(rows) == 1)
             for name in ns.runs.split(","):
@@ -108,8 +133,12 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 out = out_dir / f"{in_path.stem}.{peer}{peers.DEFAULT_SUFFIX[peer]}"
                 proc = peers.run_peer_process(peer, in_path, out)
-                row = {"mesh": in_path.name, "run": peer, "wall_seconds": proc.wall_seconds,
-                       "peak_rss_mb": proc.peak_rss_mb}
+                row = {
+                    "mesh": in_path.name,
+                    "run": peer,
+                    "wall_seconds": proc.wall_seconds,
+                    "peak_rss_mb": proc.peak_rss_mb,
+                }
                 if proc.returncode != 0 or proc.run is None:
                     row["error"] = f"exit {proc.returncode}"
                 else:
@@ -153,12 +182,19 @@ def _cell(row: dict[str, Any], key: str, fmt: str) -> str:
 def _print(row: dict[str, Any], header: bool = False) -> None:
     if header:
         print(" | ".join(h for _, h, _ in COLUMNS))
-    print(" | ".join(_cell(row, k, f) for k, _, f in COLUMNS) + (f"  ! {row['error']}" if "error" in row else ""), flush=True)
+    print(
+        " | ".join(_cell(row, k, f) for k, _, f in COLUMNS)
+        + (f"  ! {row['error']}" if "error" in row else ""),
+        flush=True,
+    )
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The rows as a markdown table."""
-    lines = ["| " + " | ".join(h for _, h, _ in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines = [
+        "| " + " | ".join(h for _, h, _ in COLUMNS) + " |",
+        "|" + "---|" * len(COLUMNS),
+    ]
     for row in rows:
         lines.append("| " + " | ".join(_cell(row, k, f) for k, _, f in COLUMNS) + " |")
     return "\n".join(lines) + "\n"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import enum
 import json
+import logging
 import sys
 import traceback
 from pathlib import Path
@@ -64,6 +65,24 @@ def main(ctx: click.Context, debug: bool) -> None:
     """
     ctx.ensure_object(dict)
     ctx.obj["debug"] = debug
+    _configure_logging(debug)
+
+
+class _StderrHandler(logging.Handler):
+    """Log records as ``Warning: ...`` lines on the *current* ``sys.stderr``."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        label = "Warning" if record.levelno >= logging.WARNING else "Note"
+        sys.stderr.write(f"{label}: {' '.join(record.getMessage().split())}\n")
+
+
+def _configure_logging(debug: bool) -> None:
+    """Engine warnings reach the user as one line each; meshio's notes with --debug."""
+    log = logging.getLogger("odt_cli")
+    if not any(isinstance(h, _StderrHandler) for h in log.handlers):
+        log.addHandler(_StderrHandler())
+    log.setLevel(logging.INFO if debug else logging.WARNING)
+    log.propagate = False
 
 
 @main.command()
@@ -233,16 +252,26 @@ def improve(
     from .engine.improve import improve as run_improve
     from .engine.quality import min_dihedral_angles, radius_ratios
     from .errors import UsageError
-    from .io import mesh_format, read_mesh, write_mesh
+    from .io import check_folder, check_output, read_mesh, write_mesh
     from .report import improve_dict, render_improve
 
     console = _console()
     try:
-        mesh_format(output_path, writing=True)
+        # refuse a bad output before any work, so nothing is read, run or written
+        check_output(output_path)
+        report_path = Path(json_path) if json_path and json_path != "-" else None
+        if report_path is not None:
+            check_folder(report_path)
         if not overwrite and _same_file(input_path, output_path):
             raise UsageError(
                 f"{output_path}: is the input file; pass --overwrite to replace it"
             )
+        for role, other in (("input", input_path), ("output", output_path)):
+            if report_path is not None and _same_file(other, report_path):
+                raise UsageError(
+                    f"{report_path}: is the {role} file; choose another path for "
+                    "the JSON report"
+                )
         mesh = read_mesh(input_path)
     except OdtError as err:
         _error(str(err))
@@ -290,32 +319,53 @@ def improve(
 
 def _run_notes(result: Any) -> dict[str, str]:
     notes = {"seconds": f"{result.seconds:.2f}", "stopped": result.stop_reason}
+    if result.bad is not None and result.bad.count:
+        b = result.bad
+        notes[f"tets below {b.threshold:g}"] = (
+            f"{b.count}, of which {b.locked} locked (all four vertices on the "
+            f"boundary, an interface or an embedded surface; {b.locked_two_faces} "
+            "with two constrained faces)"
+        )
     if result.rolled_back:
         notes["rolled back"] = "; ".join(result.rolled_back)
     return notes
 
 
 def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` name one file (same path, symlink or hard link)."""
+    import os
+
     try:
+        if os.path.realpath(a) == os.path.realpath(b):
+            return True
         return b.exists() and a.exists() and a.samefile(b)
     except OSError:
         return False
 
 
 def _write_text_atomic(path: Path, text: str) -> None:
+    import contextlib
     import os
     import tempfile
 
     from .errors import MeshWriteError
 
     folder = path.parent if str(path.parent) else Path(".")
+    tmp = None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=folder)
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
         os.replace(tmp, path)
-    except OSError as err:
-        raise MeshWriteError(f"{path}: cannot write ({err.strerror or err})") from None
+    except BaseException as err:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        if isinstance(err, OSError):
+            raise MeshWriteError(
+                f"{path}: cannot write ({err.strerror or err})"
+            ) from None
+        raise
 
 
 class _progress:

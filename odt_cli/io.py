@@ -18,6 +18,7 @@ import contextlib
 import io as _io
 import logging
 import os
+import stat
 import tempfile
 import warnings
 from collections.abc import Iterator, Mapping
@@ -81,26 +82,26 @@ def mesh_format(path: str | os.PathLike[str], *, writing: bool = False) -> str:
         known = ", ".join(sorted(FORMATS))
         what = "write" if writing else "read"
         err = MeshWriteError if writing else MeshReadError
+        kind = f"{p.suffix!r} files" if p.suffix else "a file without a suffix"
         raise err(
-            f"{p}: cannot {what} {p.suffix or 'files without a suffix'!r} as a "
-            f"tetrahedral mesh; use one of {known}"
+            f"{p}: cannot {what} {kind} as a tetrahedral mesh; use one of {known}"
         )
     return entry[1] if writing else entry[0]
 
 
 @contextlib.contextmanager
-def _quiet() -> Iterator[None]:
+def _quiet(sink: _io.StringIO | None = None) -> Iterator[_io.StringIO]:
     """Silence meshio's prints and warnings; they go to the log instead.
 
     stdout must carry only our data, and meshio prints both to stdout and, through
-    rich, to stderr.
+    rich, to stderr.  The captured text is yielded, so a failed read can quote it.
     """
-    sink = _io.StringIO()
+    sink = sink if sink is not None else _io.StringIO()
     try:
         with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                yield
+                yield sink
     finally:
         _log_lines(sink.getvalue())
 
@@ -111,34 +112,73 @@ def _log_lines(text: str) -> None:
             logger.info("meshio: %s", line.strip())
 
 
+# meshio's own words before it gives up (it prints the ReadError, then exits)
+_MESHIO_GIVES_UP = "Error: Couldn't read file"
+
+
+def _said_before_exit(printed: str) -> str:
+    """Return the message meshio printed just before calling ``sys.exit``."""
+    before = printed.split(_MESHIO_GIVES_UP)[0]
+    if not before.endswith("\n"):
+        return ""
+    # ``print(err)`` wrote the last line; earlier ones are warnings
+    return before[:-1].rsplit("\n", 1)[-1].strip()
+
+
+def _reason(err: BaseException) -> str:
+    """Say in plain words why a reader failed, keeping meshio's own detail."""
+    text = " ".join(str(err).split())[:200]
+    if isinstance(err, UnicodeDecodeError):
+        return "it holds binary bytes where text was expected"
+    if isinstance(err, MemoryError):
+        return "it declares more data than fits in memory"
+    if isinstance(err, EOFError) or "cannot reshape array" in text:
+        return f"it ends early or its counts do not match its data ({text})"
+    if "could not be read to its end" in text or "could not convert" in text:
+        return "it has text where numbers were expected"
+    if isinstance(err, IndexError):
+        return f"an index points past the data it refers to ({text})"
+    if not text:
+        return "its data is malformed or ends early"
+    if type(err).__name__ == "ReadError":  # meshio's messages are for users
+        return text
+    return f"{type(err).__name__}: {text}"
+
+
+def _corrupt(path: Path, file_format: str, reason: str) -> MeshReadError:
+    return MeshReadError(
+        f"{path}: not a valid {file_format} file: {reason}; check that the file is "
+        f"complete and that its suffix {path.suffix!r} matches its format"
+    )
+
+
 def _read_raw(path: Path, file_format: str) -> Any:
     import meshio  # heavy; keep `odt --help` fast
 
-    if not path.exists():
-        raise MeshReadError(f"{path}: no such file")
-    if path.is_dir():
-        raise MeshReadError(f"{path}: is a directory, expected a mesh file")
     try:
-        with open(path, "rb") as fh:
+        if path.is_dir():
+            raise MeshReadError(f"{path}: is a directory, expected a mesh file")
+        with open(path, "rb") as fh:  # read-only; meshio opens it read-only too
             head = fh.read(1)
+    except FileNotFoundError:
+        raise MeshReadError(f"{path}: no such file; check the path") from None
     except OSError as err:
-        raise MeshReadError(f"{path}: cannot open ({err.strerror})") from None
-    if not head:
-        raise MeshReadError(f"{path}: the file is empty")
-    try:
-        with _quiet():
-            return meshio.read(path, file_format=file_format)
-    except SystemExit:  # some meshio readers call sys.exit on a corrupt file
-        raise MeshReadError(f"{path}: not a valid {file_format} file") from None
-    except MemoryError:
-        raise MeshReadError(f"{path}: not a valid {file_format} file") from None
-    except Exception as err:  # ReadError, ValueError, IndexError, ...: all bad input
-        detail = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        detail = detail[:200]
         raise MeshReadError(
-            f"{path}: not a valid {file_format} file"
-            + (f" ({type(err).__name__}: {detail})" if detail else "")
+            f"{path}: cannot open ({err.strerror or err}); check its permissions"
         ) from None
+    if not head:
+        raise MeshReadError(f"{path}: the file is empty (0 bytes)")
+    sink = _io.StringIO()
+    try:
+        with _quiet(sink):
+            return meshio.read(path, file_format=file_format)
+    except SystemExit:  # meshio prints the ReadError, then calls sys.exit(1)
+        said = _said_before_exit(sink.getvalue())
+        raise _corrupt(
+            path, file_format, said or "its data is malformed or ends early"
+        ) from None
+    except (Exception, MemoryError) as err:  # ReadError, ValueError, IndexError, ...
+        raise _corrupt(path, file_format, _reason(err)) from None
 
 
 def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
@@ -166,6 +206,10 @@ def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
         raise InvalidMeshError(f"{p}: {err}") from None
     except MeshReadError as err:
         raise MeshReadError(f"{p}: {err}") from None
+    except (IndexError, KeyError, TypeError, ValueError) as err:
+        # e.g. cell data that does not match the cell blocks
+        reason = f"its data is inconsistent ({_reason(err)})"
+        raise _corrupt(p, mesh_format(p), reason) from None
 
 
 def _from_meshio(raw: Any) -> TetMesh:
@@ -173,16 +217,23 @@ def _from_meshio(raw: Any) -> TetMesh:
     if points.ndim != 2 or points.shape[1] != 3:
         dim = points.shape[1] if points.ndim == 2 else points.ndim
         raise InvalidMeshError(
-            f"points are {dim}-D; a tetrahedral mesh needs 3-D points"
+            f"points are {dim}-D (shape {points.shape}); a tetrahedral mesh needs "
+            "3-D points (x, y, z)"
         )
-    types = [block.type for block in raw.cells]
-    if "tetra" not in types:
-        if any(t.startswith("tetra") for t in types):
+    counts: dict[str, int] = {}
+    for block in raw.cells:
+        counts[block.type] = counts.get(block.type, 0) + len(block.data)
+    if not counts.get("tetra"):
+        found = ", ".join(f"{n} {t}" for t, n in sorted(counts.items())) or "none"
+        if any(t.startswith("tetra") for t in counts):
             raise MeshReadError(
-                f"only linear tetrahedra are supported, found {sorted(set(types))}"
+                f"only linear tetrahedra ('tetra', 4 nodes) are supported (its "
+                f"cells: {found}); convert the mesh to linear tets first"
             )
-        found = ", ".join(f"{t}" for t in sorted(set(types))) or "no cells"
-        raise MeshReadError(f"no tetrahedra in the file (found {found})")
+        raise MeshReadError(
+            f"no tetrahedra in the file (its cells: {found}); odt needs a volume "
+            "mesh of linear tetrahedra"
+        )
     names = list(raw.cell_data)
     tet_parts: list[npt.NDArray[Any]] = []
     tet_data: dict[str, list[npt.NDArray[Any]]] = {name: [] for name in names}
@@ -320,6 +371,51 @@ def _zeros(ref: npt.NDArray[Any], n: int) -> npt.NDArray[Any]:
     return np.zeros((n,) + ref.shape[1:], dtype=ref.dtype)
 
 
+def check_output(path: str | os.PathLike[str]) -> str:
+    """Check, before any work, that a mesh can be written to ``path``.
+
+    Returns
+    -------
+    file_format : str
+        The meshio writer the suffix selects.
+
+    Raises
+    ------
+    MeshWriteError
+        The path is a directory, its suffix is not a known volume-mesh format, or
+        its folder is missing or not writable.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise MeshWriteError(f"{p}: is a directory, expected a file name")
+    file_format = mesh_format(p, writing=True)
+    check_folder(p)
+    return file_format
+
+
+def check_folder(path: str | os.PathLike[str]) -> None:
+    """Check that the folder of ``path`` exists and is writable.
+
+    Raises
+    ------
+    MeshWriteError
+    """
+    p = Path(path)
+    folder = p.parent if str(p.parent) else Path(".")
+    if folder.exists() and not folder.is_dir():
+        raise MeshWriteError(f"{p}: {folder} is a file, not a folder")
+    if not folder.is_dir():
+        raise MeshWriteError(
+            f"{p}: the folder {folder} does not exist; create it first"
+        )
+    if p.is_dir():
+        raise MeshWriteError(f"{p}: is a directory, expected a file name")
+    if not os.access(folder, os.W_OK):
+        raise MeshWriteError(
+            f"{p}: the folder {folder} is not writable; choose another output path"
+        )
+
+
 def write_mesh(
     mesh: TetMesh,
     path: str | os.PathLike[str],
@@ -328,50 +424,78 @@ def write_mesh(
 ) -> None:
     """Write ``mesh`` atomically in the format its suffix names.
 
-    The file is written to a temporary file in the target's folder and renamed
-    into place only once complete, so a failure leaves an existing file untouched
-    and no partial file behind.
+    The file is written to a temporary file in the target's folder, read back to
+    check that it holds every point and tet, and only then renamed into place, so
+    a failure or an interrupt leaves an existing file untouched and no partial
+    file behind.  A replaced file keeps its permissions.
 
     Raises
     ------
     MeshWriteError
-        Unknown suffix, missing or unwritable folder, or a writer failure.
+        Unknown suffix, missing or unwritable folder, a writer failure, or a file
+        that does not read back.
     """
     import meshio
 
     p = Path(path)
-    file_format = mesh_format(p, writing=True)
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise MeshWriteError(f"{p}: the folder {folder} does not exist")
-    if p.is_dir():
-        raise MeshWriteError(f"{p}: is a directory, expected a file name")
-    if not os.access(folder, os.W_OK):
-        raise MeshWriteError(f"{p}: the folder {folder} is not writable")
+    file_format = check_output(p)
+    reader = FORMATS[_suffix(p)][0]
     out = to_meshio(mesh, extra_cell_data, file_format=file_format)
     kwargs: dict[str, Any] = {}
     if file_format == "xdmf":
         kwargs["data_format"] = "XML"  # inline, so one file can be renamed atomically
     if file_format == "gmsh22":
         kwargs["binary"] = False
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix, dir=folder)
+    folder = p.parent if str(p.parent) else Path(".")
+    try:
+        mode = stat.S_IMODE(os.stat(p).st_mode)
+    except OSError:
+        mode = 0o666 & ~_umask()
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix, dir=folder)
+    except OSError as err:
+        raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
     os.close(fd)
     try:
         with _quiet():
             meshio.write(tmp, out, file_format=file_format, **kwargs)
-        mode = 0o666 & ~_umask()
+        _check_written(Path(tmp), reader, mesh)
         os.chmod(tmp, mode)
         os.replace(tmp, p)
     except BaseException as err:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(err, MeshWriteError):
+            raise MeshWriteError(f"{p}: {err}") from None
         if isinstance(err, OSError):
             raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
         if isinstance(err, Exception):
             raise MeshWriteError(
-                f"{p}: the {file_format} writer failed ({err})"
+                f"{p}: the {file_format} writer failed ({_reason(err)})"
             ) from None
         raise
+
+
+def _check_written(tmp: Path, reader: str, mesh: TetMesh) -> None:
+    """Read a freshly written file back; refuse it unless every point and tet is in."""
+    import meshio
+
+    try:
+        with _quiet():
+            back = meshio.read(tmp, file_format=reader)
+    except (Exception, SystemExit) as err:
+        detail = _reason(err) if isinstance(err, Exception) else "unreadable"
+        raise MeshWriteError(
+            f"the written {reader} file did not read back ({detail}); the output "
+            "was not written"
+        ) from None
+    n_tets = sum(len(b.data) for b in back.cells if b.type == "tetra")
+    if len(back.points) != mesh.n_points or n_tets != mesh.n_tets:
+        raise MeshWriteError(
+            f"the written {reader} file did not read back whole ({len(back.points)} "
+            f"of {mesh.n_points} points, {n_tets} of {mesh.n_tets} tets); the output "
+            "was not written"
+        )
 
 
 def _umask() -> int:
@@ -395,9 +519,8 @@ def read_surface(
     p = Path(path)
     fmt = SURFACE_FORMATS.get(_suffix(p))
     if fmt is None:
-        raise MeshReadError(
-            f"{p}: not a surface format; use one of {', '.join(sorted(SURFACE_FORMATS))}"
-        )
+        known = ", ".join(sorted(SURFACE_FORMATS))
+        raise MeshReadError(f"{p}: not a surface format; use one of {known}")
     raw = _read_raw(p, fmt)
     tris = [np.asarray(b.data) for b in raw.cells if b.type == "triangle"]
     if not tris:

@@ -62,7 +62,7 @@ def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, An
 def render_stats(
     rows: Sequence[tuple[str, QualitySummary]], console: Console, *, histogram: bool
 ) -> None:
-    """Print one table row per mesh and, if asked, each mesh's radius-ratio histogram."""
+    """Print one table row per mesh and, if asked, each one's rho histogram."""
     from rich.table import Table
 
     thr = rows[0][1].threshold if rows else 0.01
@@ -149,5 +149,6 @@ def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, An
         "seconds": result.seconds,
         "stop_reason": result.stop_reason,
         "rolled_back": list(result.rolled_back),
+        "bad": result.bad.as_dict() if result.bad is not None else None,
         "cycles": [record.as_dict() for record in result.history],
     }

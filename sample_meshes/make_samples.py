@@ -26,7 +26,9 @@ from scipy.spatial import Delaunay
 HERE = Path(__file__).resolve().parent
 
 
-def _face_points(lo: np.ndarray, hi: np.ndarray, h: float, rng: np.random.Generator) -> np.ndarray:
+def _face_points(
+    lo: np.ndarray, hi: np.ndarray, h: float, rng: np.random.Generator
+) -> np.ndarray:
     """Points on the six faces of a box, on a jittered grid (jitter stays in-plane)."""
     pts = []
     for axis in range(3):
@@ -55,7 +57,9 @@ def _delaunay(points: np.ndarray) -> np.ndarray:
     return Delaunay(points).simplices.astype(np.int64)
 
 
-def peel_flat(points: np.ndarray, tets: np.ndarray, rho_min: float = 1e-3) -> np.ndarray:
+def peel_flat(
+    points: np.ndarray, tets: np.ndarray, rho_min: float = 1e-3
+) -> np.ndarray:
     """Peel near-flat tets off the boundary (qhull leaves them on coplanar hull faces).
 
     Removing a tet that has a boundary face keeps the domain (it has no volume to
@@ -64,12 +68,18 @@ def peel_flat(points: np.ndarray, tets: np.ndarray, rho_min: float = 1e-3) -> np
     while True:
         faces = np.sort(tets[:, [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]], axis=2)
         flat = faces.reshape(-1, 3)
-        _, inverse, counts = np.unique(flat, axis=0, return_inverse=True, return_counts=True)
+        _, inverse, counts = np.unique(
+            flat, axis=0, return_inverse=True, return_counts=True
+        )
         on_boundary = (counts[inverse.reshape(-1)] == 1).reshape(-1, 4).any(axis=1)
         p = points[tets]
         e = p[:, 1:] - p[:, :1]
         d = np.einsum("ij,ij->i", e[:, 0], np.cross(e[:, 1], e[:, 2]))
-        l3 = (np.linalg.norm(p[:, [0, 0, 0, 1, 1, 2]] - p[:, [1, 2, 3, 2, 3, 3]], axis=2).max(axis=1)) ** 3
+        l3 = (
+            np.linalg.norm(
+                p[:, [0, 0, 0, 1, 1, 2]] - p[:, [1, 2, 3, 2, 3, 3]], axis=2
+            ).max(axis=1)
+        ) ** 3
         bad = on_boundary & (np.abs(d) < rho_min * l3)
         if not bad.any():
             return tets
@@ -102,7 +112,10 @@ def lshape(rng: np.random.Generator, h: float = 0.1) -> tuple[np.ndarray, np.nda
     inner = rng.uniform([0, 0, 0], [2, 2, 1], size=(4 * n_in, 3))
     keep = ~((inner[:, 0] > 1) & (inner[:, 1] > 1))
     inner = inner[keep][:n_in]
-    inner = inner[(inner > h / 3).all(axis=1) & (inner < [2 - h / 3, 2 - h / 3, 1 - h / 3]).all(axis=1)]
+    inner = inner[
+        (inner > h / 3).all(axis=1)
+        & (inner < [2 - h / 3, 2 - h / 3, 1 - h / 3]).all(axis=1)
+    ]
     inner = inner[~((inner[:, 0] > 1 - h / 3) & (inner[:, 1] > 1 - h / 3))]
     points = np.concatenate([surf, inner])
     tets = _delaunay(points)
@@ -111,7 +124,9 @@ def lshape(rng: np.random.Generator, h: float = 0.1) -> tuple[np.ndarray, np.nda
     return _compact(points, tets)
 
 
-def two_materials(rng: np.random.Generator, h: float = 0.08) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def two_materials(
+    rng: np.random.Generator, h: float = 0.08
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit cube with a ball of radius 0.3 at its centre as material 2."""
     surf = _face_points(np.zeros(3), np.ones(3), h, rng)
     n_sphere = int(4 * np.pi * 0.3**2 / (h * h) * 1.2)
@@ -127,7 +142,9 @@ def two_materials(rng: np.random.Generator, h: float = 0.08) -> tuple[np.ndarray
     return points, tets, material
 
 
-def cube_random(rng: np.random.Generator, n: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+def cube_random(
+    rng: np.random.Generator, n: int = 2000
+) -> tuple[np.ndarray, np.ndarray]:
     """The paper's Figure 1: Delaunay of random points in a cube.
 
     The cube's faces carry random points at the interior's density (a hull of
@@ -159,16 +176,35 @@ def main(out: Path = HERE) -> None:
     """Write every sample into ``out``."""
     rng = np.random.default_rng(20261214)
     pts, tets = lshape(rng)
-    meshio.write(out / "lshape_poor.msh", meshio.Mesh(pts, [("tetra", tets)]), file_format="gmsh22", binary=False)
+    meshio.write(
+        out / "lshape_poor.msh",
+        meshio.Mesh(pts, [("tetra", tets)]),
+        file_format="gmsh22",
+        binary=False,
+    )
     tris = boundary_triangles(_orient(pts, tets))
     used = np.unique(tris)
     remap = np.full(len(pts), -1)
     remap[used] = np.arange(len(used))
-    meshio.write(out / "lshape_surface.stl", meshio.Mesh(pts[used], [("triangle", remap[tris])]), file_format="stl", binary=False)
+    meshio.write(
+        out / "lshape_surface.stl",
+        meshio.Mesh(pts[used], [("triangle", remap[tris])]),
+        file_format="stl",
+        binary=False,
+    )
     pts, tets, material = two_materials(rng)
-    meshio.write(out / "two_materials.vtu", meshio.Mesh(pts, [("tetra", tets)], cell_data={"material": [material]}), file_format="vtu")
+    meshio.write(
+        out / "two_materials.vtu",
+        meshio.Mesh(pts, [("tetra", tets)], cell_data={"material": [material]}),
+        file_format="vtu",
+    )
     pts, tets = cube_random(rng)
-    meshio.write(out / "cube_random.vtk", meshio.Mesh(pts, [("tetra", tets)]), file_format="vtk", binary=False)
+    meshio.write(
+        out / "cube_random.vtk",
+        meshio.Mesh(pts, [("tetra", tets)]),
+        file_format="vtk",
+        binary=False,
+    )
     for f in sorted(out.glob("*.*")):
         if f.suffix != ".py":
             print(f"{f.name}: {f.stat().st_size:,} bytes", file=sys.stderr)

@@ -72,7 +72,9 @@ def carved_two_region(n: int = 600, seed: int = 3) -> TetMesh:
     keep = ~((c > 0.5).all(axis=1))
     tets = tets[keep]
     region = np.where(c[keep, 0] < 0.5, 1, 2)
-    return TetMesh.from_arrays(points, tets, regions=region, cell_data={"material": region})
+    return TetMesh.from_arrays(
+        points, tets, regions=region, cell_data={"material": region}
+    )
 
 
 @pytest.fixture

@@ -52,7 +52,9 @@ def test_stats_json_matches_independent_computation(tmp_path):
     assert got["dihedral_deg"]["max"] == pytest.approx(dih.max(), rel=1e-6)
     # the convex hull of a cube's random points has 2 triangles on each of 6 faces
     # plus one per hull point; count faces used once, independently
-    faces = np.sort(tets[:, [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]].reshape(-1, 3), 1)
+    faces = np.sort(
+        tets[:, [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]].reshape(-1, 3), 1
+    )
     _, counts = np.unique(faces, axis=0, return_counts=True)
     assert got["boundary_faces"] == int((counts == 1).sum())
     l2 = sum(
@@ -65,7 +67,15 @@ def test_stats_json_matches_independent_computation(tmp_path):
 def test_stats_threshold_and_many_files(small_msh, tmp_path):
     junk = tmp_path / "junk.vtu"
     junk.write_text("this is not a mesh")
-    result = invoke("stats", str(small_msh), str(junk), str(small_msh), "--json", "--threshold", "0.5")
+    result = invoke(
+        "stats",
+        str(small_msh),
+        str(junk),
+        str(small_msh),
+        "--json",
+        "--threshold",
+        "0.5",
+    )
     assert result.exit_code == 2
     lines = [json.loads(x) for x in result.stdout.splitlines()]
     assert len(lines) == 3
@@ -89,7 +99,11 @@ def test_stats_fail_below(small_msh):
 
 @pytest.mark.parametrize(
     "content",
-    [b"", b"\x00\x01garbage", b"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n3\n1 0 0"],
+    [
+        b"",
+        b"\x00\x01garbage",
+        b"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n3\n1 0 0",
+    ],
 )
 def test_bad_files_exit_2_with_one_line(tmp_path, content):
     bad = tmp_path / "bad.msh"
@@ -113,16 +127,23 @@ def test_improve_writes_valid_mesh_and_report(small_msh, tmp_path):
     assert small_msh.read_bytes() == before
     report = json.loads(result.stdout)
     assert len(report["cycles"]) == 3
-    assert {"moved", "illegal", "fallback", "kept", "flips", "seconds"} <= set(report["cycles"][0])
+    assert {"moved", "illegal", "fallback", "kept", "flips", "seconds"} <= set(
+        report["cycles"][0]
+    )
     mesh_in, mesh_out = read_mesh(small_msh), read_mesh(out)
     assert mesh_out.n_points == mesh_in.n_points
     assert mesh_out.n_reoriented == 0
     tp = mesh_out.points[mesh_out.tets]
     assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) > 0).all()
-    assert report["output"]["radius_ratio"]["min"] >= report["input"]["radius_ratio"]["min"]
+    assert (
+        report["output"]["radius_ratio"]["min"]
+        >= report["input"]["radius_ratio"]["min"]
+    )
     assert np.array_equal(mesh_out.constrained_faces, mesh_in.constrained_faces)
     assert {"radius_ratio", "min_dihedral", "gmsh:physical"} <= set(mesh_out.cell_data)
-    assert np.allclose(mesh_out.cell_data["radius_ratio"], radius_ratio_by_solve(tp), atol=1e-9)
+    assert np.allclose(
+        mesh_out.cell_data["radius_ratio"], radius_ratio_by_solve(tp), atol=1e-9
+    )
 
 
 def test_improve_refuses_own_input_and_bad_output(small_msh, tmp_path):

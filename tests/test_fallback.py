@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 from scipy.spatial import Delaunay
@@ -371,6 +371,15 @@ def test_dented_star_moves_to_the_kernel_boundary() -> None:
 
 
 @settings(derandomize=True, deadline=None, max_examples=30)
+@example(  # near the constrained optimum the q-margin costs ~40 % of the gain
+    h=1.0,
+    depth=0.75,
+    z=0.875,
+    jitter=[0.0] * 18,
+    angles=(0.0, 0.0, 0.0),
+    log_scale=0.0,
+    shift=(0.0, 0.0, 0.0),
+)
 @given(
     h=st.floats(0.5, 2.0),
     depth=st.floats(0.6, 0.95),
@@ -409,7 +418,9 @@ def test_lopsided_star_is_improved_and_stays_valid(
     e_before, e_after = res.energy_before[0], res.energy_after[0]
     assert e_after < e_before
     e_c = mesh.energy(0, mesh.constrained_min(0))
-    assert e_c * (1 - 1e-9) <= e_after <= e_c + 0.25 * (e_before - e_c)
+    # the finite-q margin keeps the flattened tet a few percent of a mean tet
+    # thick, which costs part of the decrease: at least half of it remains
+    assert e_c * (1 - 1e-9) <= e_after <= e_c + 0.5 * (e_before - e_c)
 
 
 def test_margin_shrinks_as_q_grows() -> None:

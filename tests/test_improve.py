@@ -24,7 +24,12 @@ def region_volumes(mesh: TetMesh) -> np.ndarray:
 
 def sorted_faces(mesh: TetMesh, mask: np.ndarray) -> set[tuple[int, ...]]:
     t, k = np.nonzero(mask)
-    faces = np.sort(mesh.tets[t[:, None], np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[k]], axis=1)
+    faces = np.sort(
+        mesh.tets[
+            t[:, None], np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[k]
+        ],
+        axis=1,
+    )
     return {tuple(f) for f in faces}
 
 
@@ -37,9 +42,13 @@ def assert_invariants(before: TetMesh, after: TetMesh) -> None:
     assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) > 0).all()
     assert np.allclose(region_volumes(after), region_volumes(before), rtol=1e-9, atol=0)
     # boundary faces (used once) and interface faces (regions differ) unchanged
-    assert sorted_faces(after, after.neighbors < 0) == sorted_faces(before, before.neighbors < 0)
+    assert sorted_faces(after, after.neighbors < 0) == sorted_faces(
+        before, before.neighbors < 0
+    )
     nb_b, nb_a = before.neighbors, after.neighbors
-    ifc_b = (nb_b >= 0) & (before.regions[:, None] != before.regions[np.maximum(nb_b, 0)])
+    ifc_b = (nb_b >= 0) & (
+        before.regions[:, None] != before.regions[np.maximum(nb_b, 0)]
+    )
     ifc_a = (nb_a >= 0) & (after.regions[:, None] != after.regions[np.maximum(nb_a, 0)])
     assert sorted_faces(after, ifc_a) == sorted_faces(before, ifc_b)
     assert violations(before, after) == []
@@ -52,9 +61,9 @@ def test_two_region_nonconvex_mesh_keeps_every_invariant():
     assert result.after.radius_ratio_min >= result.before.radius_ratio_min
     assert result.after.radius_ratio_mean > result.before.radius_ratio_mean + 0.1
     # the material tag follows its tets
-    assert np.array_equal(result.mesh.cell_data["material"], result.mesh.regions + 1) or (
-        len(np.unique(result.mesh.cell_data["material"])) == 2
-    )
+    assert np.array_equal(
+        result.mesh.cell_data["material"], result.mesh.regions + 1
+    ) or (len(np.unique(result.mesh.cell_data["material"])) == 2)
     rho = radius_ratio_by_solve(result.mesh.points[result.mesh.tets])
     assert result.after.radius_ratio_min == pytest.approx(rho.min(), rel=1e-6)
 
@@ -86,7 +95,9 @@ def test_quality_phase_raises_the_worst_tet():
 
 def test_fallback_reject_is_the_papers_simplest_strategy():
     mesh = TetMesh.from_arrays(*random_cube(800, seed=24))
-    result = improve(mesh, ImproveOptions(cycles=2, fallback="reject", quality_phase=False))
+    result = improve(
+        mesh, ImproveOptions(cycles=2, fallback="reject", quality_phase=False)
+    )
     assert all(c.fallback == 0 and c.kept == c.illegal for c in result.history)
     assert_invariants(mesh, result.mesh)
 
@@ -105,21 +116,32 @@ def test_violations_are_detected():
     fixed = np.flatnonzero(~mesh.free_vertex_mask)[0]
     moved = mesh.points.copy()
     moved[fixed] += 1e-3
-    assert any("constrained vertices moved" in p for p in violations(mesh, mesh.with_points(moved)))
+    assert any(
+        "constrained vertices moved" in p
+        for p in violations(mesh, mesh.with_points(moved))
+    )
     inverted = mesh.tets.copy()
     inverted[0] = inverted[0, [0, 1, 3, 2]]
     bad = mesh.with_tets(inverted, np.arange(mesh.n_tets))
     assert any("inverted" in p for p in violations(mesh, bad))
     dropped = mesh.with_tets(mesh.tets[1:], np.arange(1, mesh.n_tets))
-    assert any("volume" in p or "constrained faces" in p for p in violations(mesh, dropped))
+    assert any(
+        "volume" in p or "constrained faces" in p for p in violations(mesh, dropped)
+    )
 
 
 @settings(derandomize=True, deadline=None, max_examples=8)
 @given(seed=st.integers(0, 10_000), n=st.integers(60, 300), carve=st.booleans())
 def test_improve_keeps_invariants_on_random_meshes(seed, n, carve):
-    mesh = carved_two_region(n, seed) if carve else TetMesh.from_arrays(*random_cube(n, seed))
+    mesh = (
+        carved_two_region(n, seed)
+        if carve
+        else TetMesh.from_arrays(*random_cube(n, seed))
+    )
     quality_phase = seed % 2 == 0
-    opts = ImproveOptions(cycles=2, check_every_cycle=True, seed=seed, quality_phase=quality_phase)
+    opts = ImproveOptions(
+        cycles=2, check_every_cycle=True, seed=seed, quality_phase=quality_phase
+    )
     result = improve(mesh, opts)
     assert_invariants(mesh, result.mesh)
     if not quality_phase:

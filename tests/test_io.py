@@ -102,7 +102,9 @@ def test_invalid_meshes_are_refused():
     with pytest.raises(InvalidMeshError, match="3-D"):
         TetMesh.from_arrays(points[:, :2], tets)
     # a fan of three tets on one face is not a manifold mesh
-    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, -1], [1, 1, 1]], float)
+    pts = np.array(
+        [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, -1], [1, 1, 1]], float
+    )
     fan = np.array([[0, 1, 2, 3], [0, 1, 2, 4], [0, 1, 2, 5]])
     with pytest.raises(InvalidMeshError, match="more than two"):
         TetMesh.from_arrays(pts, fan)

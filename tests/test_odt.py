@@ -68,7 +68,9 @@ def test_formula5_is_the_volume_weighted_circumcentre_average():
         star = mesh.tets[indices[indptr[v] : indptr[v + 1]]]
         p = mesh.points[star]
         a = p[:, 1:] - p[:, :1]
-        centres = p[:, 0] + np.linalg.solve(a, 0.5 * (a**2).sum(axis=2)[..., None])[..., 0]
+        centres = (
+            p[:, 0] + np.linalg.solve(a, 0.5 * (a**2).sum(axis=2)[..., None])[..., 0]
+        )
         vol = np.linalg.det(a) / 6.0
         expect = (vol[:, None] * centres).sum(axis=0) / vol.sum()
         assert np.allclose(targets[i], expect, atol=1e-9)
@@ -108,7 +110,9 @@ def test_colour_classes_are_independent_sets():
 @pytest.mark.parametrize("fallback", ["chaos-bfgs", "reject"])
 def test_smoothing_never_inverts_and_only_moves_free_vertices(mode, fallback):
     mesh = TetMesh.from_arrays(*random_cube(400, seed=13))
-    res = smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask, mode=mode, fallback=fallback)
+    res = smooth_odt(
+        mesh.points, mesh.tets, mesh.free_vertex_mask, mode=mode, fallback=fallback
+    )
     tp = res.points[mesh.tets]
     assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) > 0).all()
     fixed = ~mesh.free_vertex_mask
@@ -124,7 +128,9 @@ def test_smoothing_never_inverts_and_only_moves_free_vertices(mode, fallback):
 def test_illegal_moves_happen_and_are_placed_by_the_fallback():
     # the paper's Figure 1: random points in a cube make formula (5) illegal
     mesh = TetMesh.from_arrays(*random_cube(1500, seed=14))
-    res = smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask, fallback="chaos-bfgs")
+    res = smooth_odt(
+        mesh.points, mesh.tets, mesh.free_vertex_mask, fallback="chaos-bfgs"
+    )
     assert res.illegal > 0
     assert res.fallback > 0
 
@@ -136,6 +142,8 @@ def test_smoothing_is_valid_on_random_meshes(seed, n):
     res = smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask, rng=seed)
     tp = res.points[mesh.tets]
     assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) > 0).all()
-    vol_before = np.abs(np.linalg.det(mesh.points[mesh.tets][:, 1:] - mesh.points[mesh.tets][:, :1])).sum()
+    vol_before = np.abs(
+        np.linalg.det(mesh.points[mesh.tets][:, 1:] - mesh.points[mesh.tets][:, :1])
+    ).sum()
     vol_after = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])).sum()
     assert vol_after == pytest.approx(vol_before, rel=1e-9)

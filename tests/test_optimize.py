@@ -12,7 +12,11 @@ from odt_cli.engine.quality import mean_ratios, min_sines, radius_ratios
 
 from .conftest import random_cube
 
-MEASURES = {"radius_ratio": radius_ratios, "dihedral": min_sines, "mean_ratio": mean_ratios}
+MEASURES = {
+    "radius_ratio": radius_ratios,
+    "dihedral": min_sines,
+    "mean_ratio": mean_ratios,
+}
 
 
 @pytest.mark.parametrize("metric", sorted(MEASURES))
@@ -42,7 +46,12 @@ def test_mean_smoothing_raises_total_and_keeps_floors():
     s = min_sines(mesh.points[mesh.tets])
     free = np.flatnonzero(mesh.free_vertex_mask)
     res = smooth_mean_quality(
-        mesh.points, mesh.tets, free, floor=q.min(), guard="dihedral", guard_floor=s.min()
+        mesh.points,
+        mesh.tets,
+        free,
+        floor=q.min(),
+        guard="dihedral",
+        guard_floor=s.min(),
     )
     tp = res.points[mesh.tets]
     q2, s2 = radius_ratios(tp), min_sines(tp)

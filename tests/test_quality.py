@@ -60,7 +60,12 @@ def test_odt_energy_matches_quadrature():
     # sample barycentric points on a fine lattice and integrate numerically
     k = 60
     idx = np.array(
-        [(a, b, c) for a in range(k + 1) for b in range(k + 1 - a) for c in range(k + 1 - a - b)]
+        [
+            (a, b, c)
+            for a in range(k + 1)
+            for b in range(k + 1 - a)
+            for c in range(k + 1 - a - b)
+        ]
     )
     lam = np.column_stack([idx, k - idx.sum(axis=1)]) / k
     x = lam @ p[0]
@@ -98,10 +103,14 @@ def test_invariant_under_similarity_and_order(tets, scale, shift, rot, perm):
         assert np.allclose(f(moved), base, rtol=1e-6, atol=1e-9)
         assert np.allclose(f(reordered), base, rtol=1e-9, atol=1e-12)
     assert np.allclose(
-        np.sort(dihedral_angles(moved), axis=1), np.sort(dihedral_angles(tp), axis=1), atol=1e-6
+        np.sort(dihedral_angles(moved), axis=1),
+        np.sort(dihedral_angles(tp), axis=1),
+        atol=1e-6,
     )
     assert np.allclose(
-        np.sort(dihedral_angles(reordered), axis=1), np.sort(dihedral_angles(tp), axis=1), atol=1e-9
+        np.sort(dihedral_angles(reordered), axis=1),
+        np.sort(dihedral_angles(tp), axis=1),
+        atol=1e-9,
     )
     v = signed_volumes(tp)
     assert np.allclose(np.abs(signed_volumes(moved)), np.abs(v) * scale**3, rtol=1e-6)

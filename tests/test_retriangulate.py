@@ -716,6 +716,329 @@ def test_quality_flips_are_bounded_and_deterministic() -> None:
 
 
 # --------------------------------------------------------------------------------
+# quality: the mean objective ("sum") and skip_above
+
+
+def mean_of(metric: str, points: np.ndarray, tets: np.ndarray) -> float:
+    return float(REFERENCE[metric](points[tets]).mean())
+
+
+# h = 0.2, lower = 2.3: two tets (min 0.111, mean 0.498, sum 0.995) against three
+# (min 0.477, mean 0.477, sum 1.43) by radius ratio.  The minimum prefers three
+# tets, the mean two, a plain sum three.
+H_MEAN, LOWER_MEAN = 0.2, 2.3
+
+
+def test_sum_objective_is_count_neutral() -> None:
+    points = bipyramid(H_MEAN, LOWER_MEAN)
+    two, three = oriented(points, TWO), oriented(points, THREE)
+    q_two, q_three = radius_ratio(points[two]), radius_ratio(points[three])
+    assert q_three.min() > q_two.min() + 0.3  # "min" wants three tets
+    assert q_three.sum() > q_two.sum() + 0.3  # so would a plain sum
+    assert q_two.mean() > q_three.mean() + 0.02  # the mean wants two
+    lk2, lk3 = tet_neighbors(two, 5) < 0, tet_neighbors(three, 5) < 0
+    assert flip_to_quality(points, two, lk2).n_flips_by_kind["2-3"] == 1
+    assert flip_to_quality(points, two, lk2, objective="sum", floor=0.0).n_flips == 0
+    result = flip_to_quality(points, three, lk3, objective="sum", floor=0.0)
+    assert_valid(points, three, lk3, result)
+    assert result.n_flips_by_kind["3-2"] == 1
+    assert tet_set(result.tets) == tet_set(TWO)
+
+
+@pytest.mark.parametrize(("floor", "flips"), [(None, 0), (0.2, 0), (0.1, 1), (0.0, 1)])
+def test_sum_objective_respects_the_floor(floor: float | None, flips: int) -> None:
+    # from three tets (all 0.477) the better mean has a tet of 0.111: allowed only
+    # when the floor is below it; the default floor is the input's minimum
+    points = bipyramid(H_MEAN, LOWER_MEAN)
+    three = oriented(points, THREE)
+    locked = tet_neighbors(three, 5) < 0
+    result = flip_to_quality(points, three, locked, objective="sum", floor=floor)
+    assert result.n_flips == flips
+
+
+@given(
+    h=st.floats(0.05, 3.0),
+    lower=st.floats(0.05, 3.0),
+    start=st.sampled_from(["two", "three"]),
+    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+)
+@SETTINGS
+def test_sum_objective_picks_the_better_mean(
+    h: float, lower: float, start: str, metric: str
+) -> None:
+    points = bipyramid(h, lower)
+    two, three = oriented(points, TWO), oriented(points, THREE)
+    tets = two if start == "two" else three
+    other = three if start == "two" else two
+    locked = tet_neighbors(tets, 5) < 0
+    result = flip_to_quality(
+        points, tets, locked, metric=metric, objective="sum", floor=0.0
+    )
+    assert_valid(points, tets, locked, result)
+    m_start, m_other = mean_of(metric, points, tets), mean_of(metric, points, other)
+    if m_other > m_start + 1e-6:
+        assert result.n_flips == 1
+        assert tet_set(result.tets) == tet_set(other)
+    elif m_other < m_start - 1e-6:
+        assert result.n_flips == 0
+    assert mean_of(metric, points, result.tets) >= m_start - 1e-12
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    scale=st.sampled_from([0.0, 0.02, 0.05]),
+    floor=st.sampled_from([None, 0.0, 0.2, 0.5]),
+)
+@SETTINGS
+def test_sum_objective_raises_the_mean_above_the_floor(
+    seed: int, metric: str, scale: float, floor: float | None
+) -> None:
+    points, tets, regions = carved_two_regions(80, seed)
+    nbr = tet_neighbors(tets, len(points))
+    locked = locked_face_mask(tets, nbr, regions, np.zeros(0, np.int64), len(points))
+    moved = perturbed(
+        points, tets, interior(tets, len(points)), scale, np.random.default_rng(seed)
+    )
+    result = flip_to_quality(
+        moved, tets, locked, metric=metric, objective="sum", floor=floor
+    )
+    assert_valid(moved, tets, locked, result)
+    ref = REFERENCE[metric]
+    before, after = ref(moved[tets]), ref(moved[result.tets])
+    if result.n_flips:
+        assert after.mean() > before.mean()
+    assert (
+        after.min()
+        >= min(before.min(), before.min() if floor is None else floor) - 1e-12
+    )
+    # every new tet scores at least the floor or the worst tet of the input
+    new = np.array(
+        [tuple(r) not in tet_set(tets) for r in np.sort(result.tets, 1).tolist()]
+    )
+    bound = before.min() if floor is None else min(floor, before.min())
+    assert (after[new] >= bound - 1e-12).all()
+    new_regions = regions[result.parent]
+    inside = containing_tet(moved, tets, moved[result.tets].mean(axis=1))
+    np.testing.assert_array_equal(regions[inside], new_regions)
+
+
+@pytest.mark.parametrize("metric", ["radius_ratio", "mean_ratio", "min_sine"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sum_objective_after_min_keeps_the_minimum(metric: str, seed: int) -> None:
+    points, tets = sliver_mesh(seed)
+    locked = tet_neighbors(tets, len(points)) < 0
+    ref = REFERENCE[metric]
+    first = flip_to_quality(points, tets, locked, metric=metric)
+    q_first = ref(points[first.tets])
+    second = flip_to_quality(
+        points,
+        first.tets,
+        first.locked,
+        neighbors=first.neighbors,
+        metric=metric,
+        objective="sum",
+    )
+    assert_valid(points, first.tets, first.locked, second)
+    q_second = ref(points[second.tets])
+    assert second.n_flips > 0
+    assert q_second.mean() > q_first.mean()
+    assert q_second.min() >= q_first.min() - 1e-12
+    # a local optimum: a second call finds nothing
+    again = flip_to_quality(
+        points,
+        second.tets,
+        second.locked,
+        neighbors=second.neighbors,
+        metric=metric,
+        objective="sum",
+    )
+    assert again.n_flips == 0
+
+
+def ring_configuration(n: int, seed: int) -> tuple[np.ndarray, int, int, np.ndarray]:
+    """Edge uv on the z axis with a ring of n points around it, (u, v, p_s, p_s+1)
+    positive.  Returns points, u, v and the ring vertex indices."""
+    rng = np.random.default_rng(seed)
+    ang = 2 * np.pi * (np.arange(n) + rng.uniform(-0.3, 0.3, n)) / n
+    r = rng.uniform(0.6, 1.4, n)
+    ring = np.column_stack(
+        [r * np.cos(ang), r * np.sin(ang), rng.uniform(-0.3, 0.3, n)]
+    )
+    poles = np.array(
+        [[0.0, 0.0, -rng.uniform(0.5, 1.5)], [0.0, 0.0, rng.uniform(0.5, 1.5)]]
+    )
+    points = np.vstack([poles, ring])
+    ring_p = np.arange(2, n + 2)
+    if volumes(points, np.array([[0, 1, 2, 3]]))[0] < 0:
+        ring_p = ring_p[::-1].copy()
+    return points, 0, 1, ring_p
+
+
+def polygon_triangulations(i: int, j: int) -> list[list[tuple[int, int, int]]]:
+    """All triangulations of the convex polygon i..j (indices), as triangle lists."""
+    if j - i < 2:
+        return [[]]
+    out = []
+    for k in range(i + 1, j):
+        for left in polygon_triangulations(i, k):
+            for right in polygon_triangulations(k, j):
+                out.append([*left, (i, k, j), *right])
+    return out
+
+
+def ring_scores(
+    points: np.ndarray,
+    u: int,
+    v: int,
+    ring_p: np.ndarray,
+    tris: list[tuple[int, int, int]],
+    metric: str,
+) -> np.ndarray | None:
+    """Qualities of the 2 (n - 2) tets coned from a ring triangulation, or None
+    if one of them fails the kernel's ``6 V > VOLUME_EPS l_max^3`` test."""
+    corners = []
+    for i, k, j in tris:
+        pi, pk, pj = ring_p[i], ring_p[k], ring_p[j]
+        corners += [[pi, pk, pj, v], [pk, pi, pj, u]]
+    rows = np.array(corners)
+    tp = points[rows]
+    l2 = np.max(
+        [((tp[:, a] - tp[:, b]) ** 2).sum(-1) for a in range(4) for b in range(a)], 0
+    )
+    if (6 * volumes(points, rows) <= rt.VOLUME_EPS * l2**1.5).any():
+        return None
+    return REFERENCE[metric](tp)
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 6, 7])
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("metric", ["radius_ratio", "min_sine"])
+def test_ring_dynamic_programme_matches_brute_force(
+    n: int, seed: int, metric: str
+) -> None:
+    points, u, v, ring_p = ring_configuration(n, seed)
+    code = rt.METRICS.index(metric)
+    scores = []
+    for tr in polygon_triangulations(0, n - 1):
+        s = ring_scores(points, u, v, ring_p, tr, metric)
+        if s is not None:
+            scores.append(s)
+    assert scores
+    best = np.empty((rt.MAX_RING, rt.MAX_RING))
+    arg = np.empty((rt.MAX_RING, rt.MAX_RING), dtype=np.int64)
+    tris = np.empty((rt.MAX_RING - 2, 3), dtype=np.int64)
+    todo = np.empty((rt.MAX_RING, 2), dtype=np.int64)
+
+    def run(by_sum: bool, lo: float, mu: float, target: float) -> float:
+        return rt._best_ring(
+            points, code, u, v, ring_p, n, by_sum, lo, mu, target, best, arg, tris, todo
+        )
+
+    def chosen() -> np.ndarray:
+        got = ring_scores(points, u, v, ring_p, tris[: n - 2].tolist(), metric)
+        assert got is not None
+        return got
+
+    # max-min
+    want = max(s.min() for s in scores)
+    assert run(False, 0.0, 0.0, 0.0) == pytest.approx(want, rel=1e-9)
+    assert chosen().min() == pytest.approx(want, rel=1e-9)
+    assert run(False, want + 1e-9, 0.0, 0.0) == -np.inf
+    # max-sum of (q - mu) over triangulations whose tets are all >= lo
+    for mu in (0.0, 0.5, 0.9):
+        # lo between two of the triangulations' minima (never on one: the
+        # kernel's and the reference's qualities differ by round-off)
+        mins = np.unique([s.min() for s in scores])
+        half = len(mins) // 2
+        for lo in [0.0] + ([float(mins[half - 1 : half + 1].mean())] if half else []):
+            ok = [s for s in scores if s.min() >= lo]
+            want = max((s - mu).sum() for s in ok)
+            assert run(True, lo, mu, -np.inf) == pytest.approx(
+                want, rel=1e-9, abs=1e-12
+            )
+            got = chosen()
+            assert got.min() >= lo
+            assert (got - mu).sum() == pytest.approx(want, abs=1e-12)
+            # the pruning by target never changes the answer, only says "no"
+            assert run(True, lo, mu, want - 1e-6) == pytest.approx(want, abs=1e-12)
+            assert run(True, lo, mu, want + 1e-9) == -np.inf
+
+
+@pytest.mark.parametrize("objective", ["min", "sum"])
+def test_skip_above(objective: str) -> None:
+    points, tets = sliver_mesh(0)
+    locked = tet_neighbors(tets, len(points)) < 0
+    q = radius_ratio(points[tets])
+    # no tet is a starting point
+    none = flip_to_quality(
+        points, tets, locked, objective=objective, skip_above=0.5 * q.min()
+    )
+    assert none.n_flips == 0
+    # above every tet: the default
+    full = flip_to_quality(points, tets, locked, objective=objective)
+    same = flip_to_quality(points, tets, locked, objective=objective, skip_above=1.5)
+    np.testing.assert_array_equal(full.tets, same.tets)
+    # starting from the bad tets only still repairs them
+    some = flip_to_quality(points, tets, locked, objective=objective, skip_above=0.2)
+    assert_valid(points, tets, locked, some)
+    assert 0 < some.n_flips < full.n_flips
+    after = radius_ratio(points[some.tets])
+    assert after.min() > q.min()
+    if objective == "sum":
+        assert after.mean() > q.mean()
+
+
+def test_skip_above_still_raises_every_minimum_below_it() -> None:
+    # "min": every flip whose cavity holds a tet below skip_above is still tried,
+    # so the worst tets end where the full run leaves them
+    points, tets = sliver_mesh(1)
+    locked = tet_neighbors(tets, len(points)) < 0
+    full = flip_to_quality(points, tets, locked)
+    some = flip_to_quality(points, tets, locked, skip_above=0.3)
+    assert radius_ratio(points[some.tets]).min() >= radius_ratio(points[tets]).min()
+    assert radius_ratio(points[some.tets]).min() == pytest.approx(
+        radius_ratio(points[full.tets]).min(), abs=0.05
+    )
+
+
+@pytest.mark.parametrize("objective", ["min", "sum"])
+def test_sum_results_do_not_depend_on_spare_capacity(
+    monkeypatch: pytest.MonkeyPatch, objective: str
+) -> None:
+    points, tets = random_delaunay(300, 4)
+    moved = perturbed(points, tets, interior(tets, 300), 0.05, np.random.default_rng(4))
+    locked = tet_neighbors(tets, 300) < 0
+    runs = []
+    for fraction, spare in ((0.25, 64), (0.0, 0)):
+        monkeypatch.setattr(rt, "_SPARE_FRACTION", fraction)
+        monkeypatch.setattr(rt, "_SPARE_MIN", spare)
+        q = flip_to_quality(moved, tets, locked, objective=objective)
+        assert q.n_flips > 0
+        assert_valid(moved, tets, locked, q)
+        runs.append(q)
+    np.testing.assert_array_equal(runs[0].tets, runs[1].tets)
+    np.testing.assert_array_equal(runs[0].neighbors, runs[1].neighbors)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"objective": "mean"}, "objective must be one of"),
+        ({"floor": 0.3}, "floor only applies"),
+        ({"objective": "sum", "floor": np.nan}, "floor must be finite"),
+        ({"skip_above": np.inf}, "skip_above must be finite"),
+    ],
+)
+def test_bad_objective_options_are_rejected(
+    kwargs: dict[str, object], match: str
+) -> None:
+    tet = np.array([[0, 1, 2, 3]])
+    with pytest.raises(ValueError, match=match):
+        flip_to_quality(bipyramid(0.5)[:4], tet, np.ones((1, 4), bool), **kwargs)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------------
 # input handling
 
 

@@ -37,11 +37,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .invariants import violations
+from .invariants import violations, volume_floor
+from .kernels import METRIC_IDS, tet_qualities
 from .mesh import TetMesh
 from .odt import smooth_odt
 from .optimize import optimize_vertices, smooth_mean_quality
-from .kernels import METRIC_IDS, tet_qualities
 from .quality import QualitySummary, radius_ratios, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
 
@@ -106,17 +106,20 @@ class ImproveOptions:
     quality: str = "radius-ratio"
     sliver_limit: float = 0.2
     worst_fraction: float = 0.02
-    worst_floor: float = 0.5
+    worst_floor: float = 0.3
     polish_rounds: int = 4
     polish_below: float = 1.0
     threshold: float = 0.01
     seed: int | None = 0
     check_every_cycle: bool = False
+    delaunay_guard: bool = False
+    smooth_guard: float | None = None
 
     def __post_init__(self) -> None:
         if self.quality not in QUALITY_CHOICES:
             raise ValueError(
-                f"quality must be one of {sorted(QUALITY_CHOICES)}, got {self.quality!r}"
+                f"quality must be one of {sorted(QUALITY_CHOICES)}, "
+                f"got {self.quality!r}"
             )
 
 
@@ -157,6 +160,38 @@ class CycleRecord:
         }
 
 
+# Min-objective flip passes start only from tets below this quality.
+SKIP_ABOVE = 0.5
+
+# Tets below this radius ratio count as "bad" in the account of what remains.
+BAD_RHO = 0.1
+
+
+@dataclass(frozen=True)
+class BadTets:
+    """The tets that remain bad, and how many of them nothing here can touch.
+
+    ``locked`` counts bad tets whose four vertices are all constrained (on the
+    boundary, an interface or an embedded surface): smoothing cannot move them,
+    and when two of their faces are constrained no flip can remove them either
+    (``locked_two_faces``) without changing the boundary.
+    """
+
+    threshold: float
+    count: int
+    locked: int
+    locked_two_faces: int
+
+    def as_dict(self) -> dict[str, object]:
+        """Return the ``bad`` object of the ``--json`` report."""
+        return {
+            "threshold": self.threshold,
+            "count": self.count,
+            "locked": self.locked,
+            "locked_two_faces": self.locked_two_faces,
+        }
+
+
 @dataclass(frozen=True)
 class ImproveResult:
     """The improved mesh and how it was reached."""
@@ -168,6 +203,7 @@ class ImproveResult:
     stop_reason: str = "cycles"
     seconds: float = 0.0
     rolled_back: list[str] = field(default_factory=list)
+    bad: BadTets | None = None
 
 
 @dataclass
@@ -228,8 +264,11 @@ def improve(
         parent=np.arange(mesh.n_tets),
     )
     n_locked = int(mesh.locked_faces.sum())
+    n_flat = _flat_count(mesh.points, mesh.tets)[1]
     last_good = _snapshot(state)
-    best, best_key = _snapshot(state), _key(state.points, state.tets)
+    in_min = before.radius_ratio_min
+    best = _snapshot(state)
+    best_key = _rank(in_min, before.radius_ratio_min, before.radius_ratio_mean)
     history: list[CycleRecord] = []
     rolled_back: list[str] = []
     stop_reason = "cycles"
@@ -242,16 +281,25 @@ def improve(
             movable,
             mode=opts.mode,
             fallback=opts.fallback,
+            min_quality=opts.smooth_guard if opts.quality_phase else None,
             rng=rng,
         )
         state.points = smooth.points
         n_flips = state.flipped(
-            flip_to_delaunay(state.points, state.tets, state.locked, neighbors=state.neighbors)
+            flip_to_delaunay(
+                state.points,
+                state.tets,
+                state.locked,
+                neighbors=state.neighbors,
+                guard_metric="radius_ratio"
+                if opts.quality_phase and opts.delaunay_guard
+                else None,
+            )
         )
         q_flips = optimized = 0
         if opts.quality_phase:
             q_flips, optimized = _repair(state, movable, opts, limit=opts.sliver_limit)
-        problem = _cheap_check(state, n_locked)
+        problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
             problem = "; ".join(violations(mesh, _to_mesh(mesh, state)))
         if problem:
@@ -281,25 +329,31 @@ def improve(
         history.append(record)
         if on_cycle is not None:
             on_cycle(record)
-        key = (record.rho_min, record.rho_mean)
-        if key >= best_key:
+        key = _rank(in_min, record.rho_min, record.rho_mean)
+        if key > best_key:
             best, best_key = _snapshot(state), key
         if opts.tol > 0 and abs(record.rho_mean - prev_mean) < opts.tol:
             stop_reason = "converged"
             break
         prev_mean = record.rho_mean
     if opts.quality_phase and not rolled_back:
+        # the final phase starts from the best cycle: on boundary-dominated meshes
+        # ODT + Delaunay can lower the mean, and the polish only climbs from there
+        _restore(state, best)
         _polish(state, movable, opts)
-        if _cheap_check(state, n_locked):
-            _restore(state, last_good)
+        if (
+            _cheap_check(state, n_locked, n_flat)
+            or float(state.qualities("radius_ratio").min()) < in_min
+        ):
+            _restore(state, best)
     final = _to_mesh(mesh, state)
     final_rho = radius_ratios(final.points[final.tets])
-    if float(final_rho.min()) < before.radius_ratio_min:
+    if float(final_rho.min()) < in_min:
         if opts.quality_phase:
             # never return a mesh whose worst tet is worse than the input's
             _restore(state, best)
             final = _to_mesh(mesh, state)
-            stop_reason += "; returned the cycle with the best minimum"
+            stop_reason += "; returned the best cycle"
         else:
             # the paper's method alone is reported as it is: ODT + Delaunay is
             # blind to slivers and can lower the worst tet
@@ -311,6 +365,7 @@ def improve(
         logger.error("invariants violated, returning the input: %s", problems)
         final = mesh
     after = summarize(final, threshold=opts.threshold)
+    bad = bad_tets(final, ~mesh.free_vertex_mask)
     return ImproveResult(
         mesh=final,
         before=before,
@@ -319,6 +374,23 @@ def improve(
         stop_reason=stop_reason,
         seconds=time.perf_counter() - start,
         rolled_back=rolled_back,
+        bad=bad,
+    )
+
+
+def bad_tets(
+    mesh: TetMesh, fixed_mask: BoolArray, threshold: float = BAD_RHO
+) -> BadTets:
+    """Count the tets below ``threshold`` and those of them that are locked."""
+    rho = radius_ratios(mesh.points[mesh.tets])
+    bad = rho < threshold
+    locked = bad & fixed_mask[mesh.tets].all(axis=1)
+    two = locked & (mesh.locked_faces.sum(axis=1) >= 2)
+    return BadTets(
+        threshold=threshold,
+        count=int(bad.sum()),
+        locked=int(locked.sum()),
+        locked_two_faces=int(two.sum()),
     )
 
 
@@ -345,10 +417,17 @@ def _repair(
         candidates = q < limit
     flips = 0
     if candidates is None or candidates.any():
+        # start only from tets below SKIP_ABOVE: every flip that can raise a low
+        # minimum is still tried, and the pass is several times faster
         flips += state.flipped(
             flip_to_quality(
-                state.points, state.tets, state.locked, neighbors=state.neighbors,
-                metric=flip_metric, candidate_mask=candidates,
+                state.points,
+                state.tets,
+                state.locked,
+                neighbors=state.neighbors,
+                metric=flip_metric,
+                candidate_mask=candidates,
+                skip_above=SKIP_ABOVE,
             )
         )
         q = state.qualities(opt_metric)
@@ -365,16 +444,23 @@ def _repair(
     state.points = opt.points
     flips += state.flipped(
         flip_to_quality(
-            state.points, state.tets, state.locked, neighbors=state.neighbors,
-            metric=flip_metric, candidate_mask=state.qualities(opt_metric) < limit,
+            state.points,
+            state.tets,
+            state.locked,
+            neighbors=state.neighbors,
+            metric=flip_metric,
+            candidate_mask=state.qualities(opt_metric) < limit,
         )
     )
     return flips, opt.moved
 
 
-# Dihedral angles outside [35, 145] degrees have a sine below sin(35 deg); the final
+# Dihedral angles outside [30, 150] degrees have a sine below sin(30 deg); the final
 # phase repairs the tets whose min_sine (sine over the regular tet's) is below this.
-DIHEDRAL_REPAIR = float(np.sin(np.radians(35.0)) / (2.0 * np.sqrt(2.0) / 3.0))
+DIHEDRAL_REPAIR = float(np.sin(np.radians(30.0)) / (2.0 * np.sqrt(2.0) / 3.0))
+# The last dihedral repair is undone if it lowers the mean radius ratio by more
+# than this fraction.
+DIHEDRAL_MEAN_COST = 0.002
 
 
 def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
@@ -394,26 +480,61 @@ def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
         np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
         vs = np.flatnonzero(movable & (star_min < opts.polish_below))
         res = smooth_mean_quality(
-            state.points, state.tets, vs, metric=opt_metric,
+            state.points,
+            state.tets,
+            vs,
+            metric=opt_metric,
             floor=max(float(q.min()), opts.worst_floor),
             guard="dihedral",
             guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),
         )
         state.points = res.points
+        # flips that raise the mean (a min-objective flip can lower it: 2-3 flips
+        # add tets), never below the floors
         state.flipped(
             flip_to_quality(
-                state.points, state.tets, state.locked,
-                neighbors=state.neighbors, metric=flip_metric,
+                state.points,
+                state.tets,
+                state.locked,
+                neighbors=state.neighbors,
+                metric=flip_metric,
+                objective="sum",
+                floor=max(float(q.min()), opts.worst_floor),
             )
         )
+    # the mean flips guard the radius ratio, not the dihedral angles: repair the
+    # angles again, unless that costs the mean more than DIHEDRAL_MEAN_COST (on
+    # meshes whose bad angles sit at a fixed boundary it would trade a lot of mean
+    # for angles it cannot fix)
+    saved = _snapshot(state)
+    mean_before = float(state.qualities("radius_ratio").mean())
+    _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
+    if float(state.qualities("radius_ratio").mean()) < mean_before * (
+        1 - DIHEDRAL_MEAN_COST
+    ):
+        _restore(state, saved)
 
 
-def _cheap_check(state: _State, n_locked: int) -> str:
-    """The per-cycle check: no flat or inverted tet, every locked face still there."""
-    tp = state.points[state.tets]
-    vol = np.linalg.det(tp[:, 1:] - tp[:, :1])
-    if not (vol > 0).all():
-        return f"{int(np.count_nonzero(vol <= 0))} inverted or flat tets"
+def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
+    """(inverted, flat) tets: negative volume, and volume under ``volume_floor``."""
+    tp = points[tets]
+    vol = np.linalg.det(tp[:, 1:] - tp[:, :1]) / 6.0
+    return int(np.count_nonzero(vol < 0)), int(
+        np.count_nonzero(vol <= volume_floor(tp))
+    )
+
+
+def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:
+    """The per-cycle check: no inverted tet, no new flat tet, every locked face kept.
+
+    Flat tets of the input that the constraints keep (e.g. two of their faces on
+    the boundary) are allowed to stay; none may be added.
+    """
+    inverted, flat = _flat_count(state.points, state.tets)
+    if inverted:
+        return f"{inverted} inverted tets"
+    if flat > n_flat:
+        return f"flat tets increased: {n_flat} -> {flat}"
     if int(state.locked.sum()) != n_locked:
         return f"locked faces changed: {n_locked} -> {int(state.locked.sum())}"
     return ""
@@ -421,8 +542,11 @@ def _cheap_check(state: _State, n_locked: int) -> str:
 
 def _snapshot(state: _State) -> _State:
     return _State(
-        state.points.copy(), state.tets.copy(), state.locked.copy(),
-        state.neighbors.copy(), state.parent.copy(),
+        state.points.copy(),
+        state.tets.copy(),
+        state.locked.copy(),
+        state.neighbors.copy(),
+        state.parent.copy(),
     )
 
 
@@ -436,6 +560,9 @@ def _to_mesh(mesh: TetMesh, state: _State) -> TetMesh:
     return mesh.with_points(state.points).with_tets(state.tets, state.parent)
 
 
-def _key(points: FloatArray, tets: IndexArray) -> tuple[float, float]:
-    rho = radius_ratios(points[tets])
-    return float(rho.min()), float(rho.mean())
+def _rank(in_min: float, rho_min: float, rho_mean: float) -> tuple[int, float]:
+    """Order of states: those whose worst tet is no worse than the input's, by mean;
+    below them the others, by their worst tet."""
+    if rho_min >= in_min:
+        return (1, rho_mean)
+    return (0, rho_min)

@@ -19,7 +19,9 @@ def corner_volume6(
     ax, ay, az = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
     bx, by, bz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
     cx, cy, cz = p3[0] - p0[0], p3[1] - p0[1], p3[2] - p0[2]
-    return ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+    return (
+        ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+    )
 
 
 @numba.njit(cache=True)
@@ -34,7 +36,11 @@ def corner_radius_ratio(
     cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
     abx, aby, abz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     d = ax * bcx + ay * bcy + az * bcz
-    la, lb, lc = ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz, cx * cx + cy * cy + cz * cz
+    la, lb, lc = (
+        ax * ax + ay * ay + az * az,
+        bx * bx + by * by + bz * bz,
+        cx * cx + cy * cy + cz * cz,
+    )
     nx = la * bcx + lb * cax + lc * abx
     ny = la * bcy + lb * cay + lc * aby
     nz = la * bcz + lb * caz + lc * abz
@@ -106,7 +112,9 @@ def corner_min_sine(
                     else:
                         b = k
             pa, pb = pts[a], pts[b]
-            le = np.sqrt((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2)
+            le = np.sqrt(
+                (pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2
+            )
             denom = areas[i] * areas[j]
             if denom <= 0.0:
                 return 0.0
@@ -199,7 +207,11 @@ def rho_and_gradient(
     if not d > 0.0:
         return -1.0
     gx, gy, gz = bcx + cax + abx, bcy + cay + aby, bcz + caz + abz
-    la, lb, lc = ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz, cx * cx + cy * cy + cz * cz
+    la, lb, lc = (
+        ax * ax + ay * ay + az * az,
+        bx * bx + by * by + bz * bz,
+        cx * cx + cy * cy + cz * cz,
+    )
     ux = (la * bcx + lb * cax + lc * abx) / (2.0 * d)
     uy = (la * bcy + lb * cay + lc * aby) / (2.0 * d)
     uz = (la * bcz + lb * caz + lc * abz) / (2.0 * d)

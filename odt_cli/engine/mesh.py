@@ -16,12 +16,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import InvalidMeshError
+from odt_cli.errors import InvalidMeshError
+
 from . import topology
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
+
+# Volumes, energies and qualities raise lengths to powers up to 6; beyond these
+# bounds they overflow or underflow float64, so such meshes are refused, not
+# silently scored 0 or NaN.  Anything real (nanometres to light years) is inside.
+MAX_COORDINATE = 1e30
+MIN_EXTENT = 1e-30
 
 
 @dataclass(frozen=True)
@@ -118,20 +125,28 @@ class TetMesh:
         Raises
         ------
         InvalidMeshError
-            On wrong shapes, non-finite coordinates, indices out of range, a tet
-            that repeats a vertex, duplicate tets or a face shared by more than
-            two tets.
+            On wrong shapes, non-finite coordinates, indices out of range,
+            coordinates beyond ``MAX_COORDINATE`` or tets spanning less than
+            ``MIN_EXTENT``, a tet that repeats a vertex, duplicate tets or a face
+            shared by more than two tets.
         """
-        pts = np.array(points, dtype=np.float64)
+        try:
+            pts = np.array(points, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise InvalidMeshError(
+                f"point coordinates must be numbers ({err})"
+            ) from None
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise InvalidMeshError(
                 f"points must be 3-D, shape (n, 3); got shape {pts.shape}"
             )
         bad = ~np.isfinite(pts).all(axis=1)
         if bad.any():
+            first = int(np.argmax(bad))
             raise InvalidMeshError(
-                f"{int(bad.sum())} points have NaN or infinite coordinates "
-                f"(first: point {int(np.argmax(bad))})"
+                f"found {_plural(int(bad.sum()), 'point')} with NaN or infinite "
+                f"coordinates (first: point {first} at {pts[first].tolist()}); "
+                "every coordinate must be a finite number"
             )
         tet_arr = np.asarray(tets)
         if tet_arr.ndim != 2 or tet_arr.shape[1] != 4:
@@ -144,15 +159,37 @@ class TetMesh:
         n = len(pts)
         lo, hi = int(tet_arr.min()), int(tet_arr.max())
         if lo < 0 or hi >= n:
+            outside = ((tet_arr < 0) | (tet_arr >= n)).any(axis=1)
+            first = int(np.argmax(outside))
             raise InvalidMeshError(
-                f"tets use point indices {lo}..{hi}, but there are {n} points"
+                f"tets use point indices {lo}..{hi}, but there are {n} points "
+                f"(valid: 0..{n - 1}); {_plural(int(outside.sum()), 'tet')} out of "
+                f"range, first: tet {first} = {tet_arr[first].tolist()}"
+            )
+        used_mask = np.zeros(n, dtype=bool)
+        used_mask[tet_arr.reshape(-1)] = True
+        used = pts[used_mask]  # unused points are carried, never computed with
+        big = float(np.abs(used).max())
+        if big > MAX_COORDINATE:
+            raise InvalidMeshError(
+                f"coordinates reach {big:.3g}, beyond the {MAX_COORDINATE:.0e} odt "
+                "can compute with (volumes and qualities would overflow); rescale "
+                "the mesh"
+            )
+        extent = float((used.max(axis=0) - used.min(axis=0)).max())
+        if extent < MIN_EXTENT:
+            raise InvalidMeshError(
+                f"the tets span only {extent:.3g} (at least {MIN_EXTENT:.0e} is "
+                "needed: volumes would underflow); rescale the mesh"
             )
         srt = np.sort(tet_arr, axis=1)
         repeated = (srt[:, 1:] == srt[:, :-1]).any(axis=1)
         if repeated.any():
+            first = int(np.argmax(repeated))
             raise InvalidMeshError(
-                f"{int(repeated.sum())} tets repeat a vertex "
-                f"(first: tet {int(np.argmax(repeated))})"
+                f"found {_plural(int(repeated.sum()), 'tet')} with a repeated vertex "
+                f"(first: tet {first} = {tet_arr[first].tolist()}); each tet needs "
+                "four distinct vertices"
             )
         _check_manifold(srt, n)
         volumes = _signed_volumes(pts, tet_arr)
@@ -275,22 +312,41 @@ def _signed_volumes(points: FloatArray, tets: IndexArray) -> FloatArray:
     return np.linalg.det(p[:, 1:] - p[:, :1]) / 6.0
 
 
+def _plural(k: int, noun: str) -> str:
+    """``"1 tet"``, ``"3 tets"``."""
+    return f"{k} {noun}" if k == 1 else f"{k} {noun}s"
+
+
 def _check_manifold(sorted_tets: IndexArray, n_points: int) -> None:
     """Refuse duplicate tets and faces used by more than two tets."""
-    faces = sorted_tets[:, topology.TET_FACES].reshape(-1, 3)
-    keys = topology.face_keys(faces, n_points)
+    try:
+        faces = sorted_tets[:, topology.TET_FACES].reshape(-1, 3)
+        keys = topology.face_keys(faces, n_points)
+    except ValueError as err:  # too many points for exact face keys
+        raise InvalidMeshError(f"the mesh is too large: {err}") from None
     opposite = sorted_tets.reshape(-1)  # local face k omits local vertex k
     order = np.lexsort((opposite, keys))
     k, o = keys[order], opposite[order]
     same = k[1:] == k[:-1]
     # two tets sharing a face are the same tet when the vertex opposite it matches
-    dup = int(np.count_nonzero(same & (o[1:] == o[:-1])) // 4)
+    twin = same & (o[1:] == o[:-1])
+    dup = int(np.count_nonzero(twin) // 4)
     if dup:
+        i = int(np.argmax(twin))
+        a, b = sorted(int(x) // 4 for x in order[i : i + 2])
         raise InvalidMeshError(
-            f"{dup} tets are listed more than once (same four vertices)"
+            f"found {_plural(dup, 'tet')} listed more than once (same four "
+            f"vertices; first: tets {a} and {b} = {sorted_tets[a].tolist()}); "
+            "remove the duplicates"
         )
-    over = int(np.count_nonzero(same[1:] & same[:-1]))
+    over_mask = same[1:] & same[:-1]  # three tets in a row on one face
+    over = int(np.unique(k[2:][over_mask]).size)
     if over:
+        i = int(np.argmax(over_mask))
+        t, local = divmod(int(order[i]), 4)
+        face = sorted_tets[t, topology.TET_FACES[local]]
         raise InvalidMeshError(
-            f"{over} faces are shared by more than two tets (non-manifold mesh)"
+            f"found {_plural(over, 'face')} shared by more than two tets (first: "
+            f"the face on points {sorted(face.tolist())}); a valid mesh has at most "
+            "two tets on each face"
         )

@@ -2,7 +2,8 @@
 
 For a free vertex ``x_i`` with star ``Omega_i`` (the tets around it) formula (5) is
 
-    x_i* = x_i - 1 / (2 |Omega_i|) * sum_j grad_{x_i}|T_j| * sum_{k in T_j, k != i} |x_i - x_k|^2
+    x_i* = x_i - 1 / (2 |Omega_i|)
+                 * sum_j grad_{x_i}|T_j| * sum_{k in T_j, k != i} |x_i - x_k|^2
 
 (Alliez et al. 2005; Chen & Xu 2004): the minimiser of the local ODT energy (4)
 when the star's outer faces stay put.  Everything is vectorised over the stars of a
@@ -268,7 +269,9 @@ def _sweep_kernel(
             bx, by, bz = points[b, 0] - vx, points[b, 1] - vy, points[b, 2] - vz
             cx, cy, cz = points[c, 0] - vx, points[c, 1] - vy, points[c, 2] - vz
             omega += (
-                ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
+                ax * (by * cz - bz * cy)
+                - ay * (bx * cz - bz * cx)
+                + az * (bx * cy - by * cx)
             ) / 6.0
             # grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
             ux, uy, uz = bx - ax, by - ay, bz - az
@@ -397,8 +400,14 @@ def smooth_odt(
     if mode == "sweep":
         outcome = np.empty(len(vertex_idx), dtype=np.int8)
         _sweep_kernel(
-            pts, tets, indptr, indices, vertex_idx,
-            min_quality is not None, min_quality or 0.0, outcome,
+            pts,
+            tets,
+            indptr,
+            indices,
+            vertex_idx,
+            min_quality is not None,
+            min_quality or 0.0,
+            outcome,
         )
         illegal_idx = vertex_idx[outcome == _ILLEGAL]
         totals[0] = np.count_nonzero(outcome == _MOVED)
@@ -419,7 +428,9 @@ def smooth_odt(
             pts, tets, indptr, indices, vertex_idx, entries, fallback, min_quality, gen
         )
         new = _undo_inversions(pts, new, tets, vertex_idx)
-        counts[0] = int(np.count_nonzero((new[vertex_idx] != pts[vertex_idx]).any(axis=1)))
+        counts[0] = int(
+            np.count_nonzero((new[vertex_idx] != pts[vertex_idx]).any(axis=1))
+        )
         pts = new
         totals += counts
     moved, illegal, placed, kept, guarded = (int(x) for x in totals)

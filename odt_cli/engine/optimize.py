@@ -315,7 +315,9 @@ def _mean_kernel(
                     count += 1
         scale /= count
         fd = 1e-6 * scale
-        s0, w0, g0 = _star_sum(points, tets, indices, start, stop, v, x, metric, guard, True)
+        s0, w0, g0 = _star_sum(
+            points, tets, indices, start, stop, v, x, metric, guard, True
+        )
         if w0 <= 0.0:
             continue
         limit = min(w0, floor)
@@ -433,9 +435,15 @@ def _polish_rho_kernel(
                     q = corner_radius_ratio(
                         xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
                     )
-                    if corner_volume6(
-                        xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-                    ) <= 0.0:
+                    if (
+                        corner_volume6(
+                            xt,
+                            points[link[j, 0]],
+                            points[link[j, 1]],
+                            points[link[j, 2]],
+                        )
+                        <= 0.0
+                    ):
                         q = -1.0
                     new_total += q
                     new_worst = min(new_worst, q)
@@ -443,7 +451,10 @@ def _polish_rho_kernel(
                 if ok:
                     for j in range(n):
                         sn = corner_min_sine(
-                            xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+                            xt,
+                            points[link[j, 0]],
+                            points[link[j, 1]],
+                            points[link[j, 2]],
                         )
                         if sn < guard_limit:
                             ok = False
@@ -504,7 +515,9 @@ def smooth_mean_quality(
     """
     for name in (metric, guard):
         if name not in METRIC_IDS:
-            raise ValueError(f"metric must be one of {sorted(METRIC_IDS)}, got {name!r}")
+            raise ValueError(
+                f"metric must be one of {sorted(METRIC_IDS)}, got {name!r}"
+            )
     pts = np.array(points, dtype=np.float64)
     if len(vertex_idx) == 0:
         return OptimizeResult(pts, 0)

@@ -248,7 +248,7 @@ def summarize_arrays(
 
 
 def summarize(mesh: TetMesh, *, threshold: float = 0.01) -> QualitySummary:
-    """Measure a :class:`TetMesh`; ``inverted`` counts tets stored with negative order."""
+    """Measure a :class:`TetMesh`; ``inverted`` counts tets stored negatively."""
     return summarize_arrays(
         mesh.points,
         mesh.tets,

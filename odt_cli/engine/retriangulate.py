@@ -13,7 +13,8 @@ Two drivers share the machinery:
   re-triangulation step of the paper's smoothing/re-triangulation alternation.
 - :func:`flip_to_quality` accepts a flip only if it raises the minimum quality of
   the tets it touches (Shewchuk's edge removal, by dynamic programming over the
-  ring of tets around an edge).
+  ring of tets around an edge), or, with ``objective="sum"``, only if it raises
+  the mesh's mean quality without creating a tet below a floor.
 
 Robustness.  Every flip builds its new tets combinatorially from the old ones, so
 their boundary (as an oriented surface) equals the boundary of the removed tets;
@@ -29,6 +30,15 @@ All loops over elements run in ``numba`` kernels on preallocated arrays with spa
 capacity (a free list recycles the slots of removed tets); neighbour links are
 maintained incrementally.  The result is compacted in numpy.
 
+Compile time and speed.  Every kernel is compiled once (``cache=True``), for
+C-contiguous float64 / int64 / bool arrays (:func:`_prepare` casts to those, and
+makes them writeable: numba compiles read-only arrays as another type).  Inside
+the kernels: no literal arguments to compiled calls (numba would compile the
+callee once more per literal, see ``_I64``), no array slice assignment (its error
+formatting costs seconds of compile time), and in hot loops no arrays passed to
+compiled calls nor arrays reassigned inside the loop (each costs numba atomic
+reference-count updates per iteration).
+
 References
 ----------
 .. [1] B. Joe, "Construction of three-dimensional Delaunay triangulations using
@@ -41,6 +51,7 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -56,6 +67,7 @@ BoolArray = npt.NDArray[np.bool_]
 __all__ = [
     "FLIP_KINDS",
     "METRICS",
+    "OBJECTIVES",
     "FlipResult",
     "flip_to_delaunay",
     "flip_to_quality",
@@ -65,7 +77,11 @@ __all__ = [
 # removal of an edge with a ring of n tets; "2-2" never happens (it needs a
 # boundary face, and the boundary is locked) but is reported for completeness.
 FLIP_KINDS = ("2-3", "3-2", "4-4", "2-2", "5-6", "6-8", "7-10")
+_N_KINDS = len(FLIP_KINDS)
 METRICS = ("radius_ratio", "mean_ratio", "min_sine")
+# What flip_to_quality maximises: the minimum quality of the tets a flip touches,
+# or the mesh's mean quality (subject to a floor on the minimum).
+OBJECTIVES = ("min", "sum")
 
 # A new tet is accepted only if 6 V > VOLUME_EPS * (its longest edge)^3.  A regular
 # tet has 6 V / l^3 = 0.707; round-off in 6 V is below 1e-15 l^3.
@@ -84,9 +100,22 @@ _MAX_NEW = 2 * (MAX_RING - 2)  # tets created by the largest edge removal
 # (+1 each) and an edge removal per edge (+3 at most each).
 _SLOTS_PER_VISIT = 4 * 1 + 6 * (_MAX_NEW - MAX_RING)
 _NO_QUALITY = -np.inf
+# Every metric is at most 1 (the regular tet); the margin covers round-off.  Only
+# used to bound what a partial triangulation can still gain in the "sum" objective.
+_QMAX = 1.0 + 1e-6
 # Initial spare slots: a Delaunay pass after smoothing adds a few percent of tets.
 _SPARE_FRACTION = 0.25
 _SPARE_MIN = 64
+# Non-literal constants for the kernels: numba compiles a callee once more for a
+# literal argument (``f(x, 0)`` types 0 as ``Literal[int](0)``), ``_I64(0)`` is a
+# plain int64 (and ``_BOOL(True)`` a plain bool).
+_I64: Callable[[int], int] = np.int64  # type: ignore[assignment]
+_BOOL: Callable[[bool], bool] = np.bool_  # type: ignore[assignment]
+# The six edges (i, j) of a tet, by local vertex.
+_EDGE_I = (0, 0, 0, 1, 1, 2)
+_EDGE_J = (1, 2, 3, 2, 3, 3)
+_EDGE_X = (2, 1, 1, 0, 0, 0)  # the other two local vertices
+_EDGE_Y = (3, 3, 2, 3, 2, 1)
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: `==` on arrays is ambiguous
@@ -225,18 +254,36 @@ def flip_to_quality(
     max_passes: int = 10,
     candidate_mask: npt.ArrayLike | None = None,
     max_flips: int | None = None,
+    objective: str = "min",
+    floor: float | None = None,
+    skip_above: float | None = None,
 ) -> FlipResult:
-    """Flip wherever that raises the minimum quality of the tets involved.
+    """Flip wherever that raises the minimum (or the mean) quality.
 
     Each pass visits the candidate tets; for each unlocked interior face it tries
     the 2-3 flip, and for each edge whose ring of ``3..7`` tets has no locked face
-    it tries edge removal: the ring polygon is re-triangulated by the triangulation
-    that maximises the minimum quality of the new tets (dynamic programming over
-    the polygon, Klincsek's algorithm as used by Shewchuk).  A ring of 3 gives the
-    3-2 flip and a ring of 4 the 4-4 flip.  A flip is applied only if the minimum
-    quality of the new tets exceeds that of the removed tets by more than
-    ``min_gain``, so the mesh's minimum quality never drops.  Passes repeat, with
-    the tets created by the previous pass as candidates, until a pass flips nothing.
+    it tries edge removal: the ring polygon is re-triangulated by the best
+    triangulation (dynamic programming over the polygon, Klincsek's algorithm as
+    used by Shewchuk).  A ring of 3 gives the 3-2 flip and a ring of 4 the 4-4
+    flip.  Passes repeat, with the tets created by the previous pass as
+    candidates, until a pass flips nothing.
+
+    With ``objective="min"`` a flip is applied only if the minimum quality of the
+    new tets exceeds that of the removed tets by more than ``min_gain`` (the
+    triangulation maximises that minimum), so the mesh's minimum quality never
+    drops.
+
+    With ``objective="sum"`` the flip must raise the mesh's *mean* quality: with
+    ``mu`` the current mean over all tets, replacing ``k`` tets of total quality
+    ``s_old`` by ``k'`` tets of total ``s_new`` changes the mean from ``S / M``
+    to ``(S - s_old + s_new) / (M - k + k')``, which is larger exactly when
+    ``s_new - k' mu > s_old - k mu``.  A flip is applied when that holds with a
+    margin of ``min_gain`` and every new tet scores at least
+    ``min(worst removed tet, floor)``, so the minimum never drops below
+    ``floor`` (nor below where it was, where it already was lower).  Edge removal
+    maximises ``sum(q - mu)`` over the ring triangulations whose every tet meets
+    that bound.  ``mu`` is kept exact as flips are applied (every flip raises it,
+    which also guarantees termination).
 
     Parameters
     ----------
@@ -250,10 +297,11 @@ def flip_to_quality(
     metric : {"radius_ratio", "mean_ratio", "min_sine"}
         ``3 r_in / R_circ``; ``12 (3 V)^(2/3) / sum(l^2)``; the smallest sine of
         the six dihedral angles over ``2 sqrt(2) / 3``.  Each is 1 for the regular
-        tet, 0 for a flat one.
+        tet, 0 for a flat one.  The objective (minimum or mean) is of this metric.
     min_gain : float
-        Smallest improvement of the local minimum quality worth a flip; > 0 also
-        guarantees termination.
+        Smallest improvement worth a flip: of the local minimum quality
+        (``"min"``), or of ``sum(q - mu)``, i.e. ``M`` times the mesh mean
+        (``"sum"``); > 0 also guarantees termination.
     max_passes : int
         Bound on the passes.
     candidate_mask : (m,) bool, optional
@@ -261,6 +309,20 @@ def flip_to_quality(
         tets by default); tets created by flips are always candidates.
     max_flips : int, optional
         Bound on the number of flips; ``20 * m`` by default.
+    objective : {"min", "sum"}
+        Raise the local minimum (default), or the mesh mean above a floor.
+    floor : float, optional
+        ``"sum"`` only: no flip creates a tet scoring below
+        ``min(floor, worst tet it removes)``.  Default: the input's minimum
+        quality, so the mesh minimum never drops.  A higher value (say 0.3)
+        forbids flips that would create new tets below it; a lower one lets the
+        mean trade against the worst tets.
+    skip_above : float, optional
+        Tets scoring ``>= skip_above`` are not used as starting points (their
+        faces and edges are still tried from worse tets that share them), which
+        makes a pass over a good mesh much cheaper.  With ``"min"`` every flip
+        that can raise a minimum below ``skip_above`` is still tried; flips among
+        tets that all score above it are not.  Default: no tet is skipped.
 
     Returns
     -------
@@ -269,7 +331,8 @@ def flip_to_quality(
     Raises
     ------
     ValueError
-        On bad shapes, an unknown ``metric`` or negative bounds.
+        On bad shapes, an unknown ``metric`` or ``objective``, negative bounds,
+        a non-finite ``floor`` or ``skip_above``, or ``floor`` with ``"min"``.
 
     References
     ----------
@@ -278,10 +341,19 @@ def flip_to_quality(
     """
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if not min_gain >= 0.0:
         raise ValueError(f"min_gain must be >= 0, got {min_gain}")
     if max_passes < 0:
         raise ValueError(f"max_passes must be >= 0, got {max_passes}")
+    if floor is not None:
+        if objective != "sum":
+            raise ValueError('floor only applies to objective="sum"')
+        if not np.isfinite(floor):
+            raise ValueError(f"floor must be finite, got {floor}")
+    if skip_above is not None and not np.isfinite(skip_above):
+        raise ValueError(f"skip_above must be finite, got {skip_above}")
     state = _prepare(points, tets, locked, neighbors)
     m = state[1].shape[0]
     if max_flips is None:
@@ -309,7 +381,10 @@ def flip_to_quality(
         ctr,
         cand_cap,
         METRICS.index(metric),
+        OBJECTIVES.index(objective),
         float(min_gain),
+        np.nan if floor is None else float(floor),
+        np.inf if skip_above is None else float(skip_above),
         int(max_passes),
         int(max_flips),
     )
@@ -383,6 +458,15 @@ def _allocate(
     free = np.zeros(cap, dtype=np.int64)
     ctr = np.array([m, 0], dtype=np.int64)  # slots used, free-list length
     return pts, t, nb, lk, parent, alive, free, ctr
+
+
+def _symmetrize_locks(nbr: IndexArray, lk: BoolArray, m: int) -> None:
+    """Lock a face on both sides when it is locked on either (in place)."""
+    t, k = np.nonzero(lk[:m] & (nbr[:m] >= 0))
+    o = nbr[t, k]
+    j = np.argmax(nbr[o] == t[:, None], axis=1)
+    back = nbr[o, j] == t
+    lk[o[back], j[back]] = True
 
 
 def _compact(
@@ -498,10 +582,74 @@ def _quality(
     ``12 (3 V)^(2/3) / sum(l^2)``; min sine ``min_e 3 V l_e / (2 A_f A_g)`` over
     ``2 sqrt(2) / 3`` (``A_f, A_g`` the faces at edge ``e``).
     """
-    p0x, p0y, p0z = points[i0, 0], points[i0, 1], points[i0, 2]
-    ax, ay, az = points[i1, 0] - p0x, points[i1, 1] - p0y, points[i1, 2] - p0z
-    bx, by, bz = points[i2, 0] - p0x, points[i2, 1] - p0y, points[i2, 2] - p0z
-    cx, cy, cz = points[i3, 0] - p0x, points[i3, 1] - p0y, points[i3, 2] - p0z
+    # _BOOL: one compiled _quality_xyz serves both (a literal would not)
+    return _quality_xyz(
+        metric,
+        _BOOL(False),
+        points[i0, 0],
+        points[i0, 1],
+        points[i0, 2],
+        points[i1, 0],
+        points[i1, 1],
+        points[i1, 2],
+        points[i2, 0],
+        points[i2, 1],
+        points[i2, 2],
+        points[i3, 0],
+        points[i3, 1],
+        points[i3, 2],
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _tet_quality(
+    points: FloatArray, metric: int, a: int, b: int, c: int, d: int
+) -> float:
+    """:func:`_quality` of ``abcd`` if ``_orient_scaled > VOLUME_EPS``, else ``-inf``.
+
+    One pass over the coordinates for both tests, bit for bit the same values as
+    the two separate functions.  Inlined, and :func:`_quality_xyz` takes no
+    array: passing an array to a compiled call costs numba two atomic reference
+    count updates, which were a quarter of the run time of the quality flips.
+    """
+    return _quality_xyz(
+        metric,
+        _BOOL(True),
+        points[a, 0],
+        points[a, 1],
+        points[a, 2],
+        points[b, 0],
+        points[b, 1],
+        points[b, 2],
+        points[c, 0],
+        points[c, 1],
+        points[c, 2],
+        points[d, 0],
+        points[d, 1],
+        points[d, 2],
+    )
+
+
+@numba.njit(cache=True)
+def _quality_xyz(
+    metric: int,
+    check: bool,
+    p0x: float,
+    p0y: float,
+    p0z: float,
+    p1x: float,
+    p1y: float,
+    p1z: float,
+    p2x: float,
+    p2y: float,
+    p2z: float,
+    p3x: float,
+    p3y: float,
+    p3z: float,
+) -> float:
+    ax, ay, az = p1x - p0x, p1y - p0y, p1z - p0z
+    bx, by, bz = p2x - p0x, p2y - p0y, p2z - p0z
+    cx, cy, cz = p3x - p0x, p3y - p0y, p3z - p0z
     # cross products
     bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
     cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
@@ -510,6 +658,23 @@ def _quality(
     la = ax * ax + ay * ay + az * az
     lb = bx * bx + by * by + bz * bz
     lc = cx * cx + cy * cy + cz * cz
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
+    wx, wy, wz = cx - bx, cy - by, cz - bz
+    lu = ux * ux + uy * uy + uz * uz
+    lv = vx * vx + vy * vy + vz * vz
+    lw = wx * wx + wy * wy + wz * wz
+    if check:
+        # _orient_scaled, same operations in the same order (the determinant
+        # there is ax (by cz - bz cy) - ay (bx cz - bz cx) + az (...), which
+        # rounds exactly as det here)
+        l2 = max(la, lb)
+        l2 = max(l2, lc)
+        l2 = max(l2, lu)
+        l2 = max(l2, lv)
+        l2 = max(l2, lw)
+        if l2 == 0.0 or not det / (l2 * np.sqrt(l2)) > VOLUME_EPS:
+            return _NO_QUALITY
     # face opposite corner 0 has normal (b - a) x (c - a) = bc + ca + ab
     f0x, f0y, f0z = bcx + cax + abx, bcy + cay + aby, bcz + caz + abz
     area0 = 0.5 * np.sqrt(f0x * f0x + f0y * f0y + f0z * f0z)
@@ -524,12 +689,6 @@ def _quality(
         if denom <= 0.0:
             return 0.0
         return 3.0 * det * abs(det) / denom
-    ux, uy, uz = bx - ax, by - ay, bz - az
-    vx, vy, vz = cx - ax, cy - ay, cz - az
-    wx, wy, wz = cx - bx, cy - by, cz - bz
-    lu = ux * ux + uy * uy + uz * uz
-    lv = vx * vx + vy * vy + vz * vz
-    lw = wx * wx + wy * wy + wz * wz
     vol = det / 6.0
     if metric == 1:
         l2 = la + lb + lc + lu + lv + lw
@@ -563,27 +722,6 @@ def _quality(
 
 
 @numba.njit(cache=True)
-def _symmetrize_locks(nbr: IndexArray, lk: BoolArray, m: int) -> None:
-    """Lock a face on both sides when it is locked on either."""
-    for t in range(m):
-        for k in range(4):
-            o = nbr[t, k]
-            if o >= 0 and lk[t, k]:
-                j = _back_face(nbr, o, t)
-                if j >= 0:
-                    lk[o, j] = True
-
-
-@numba.njit(cache=True)
-def _back_face(nbr: IndexArray, o: int, t: int) -> int:
-    """Local face of ``o`` whose neighbour is ``t``, or -1."""
-    for j in range(4):
-        if nbr[o, j] == t:
-            return j
-    return -1
-
-
-@numba.njit(cache=True)
 def _is_even(i: int, j: int, x: int, y: int) -> bool:
     """Whether ``(i, j, x, y)`` is an even permutation of ``(0, 1, 2, 3)``."""
     p = (i, j, x, y)
@@ -605,6 +743,8 @@ def _edge_ring(
     j: int,
     ring_t: IndexArray,
     ring_p: IndexArray,
+    seen: BoolArray,
+    limit: int,
 ) -> int:
     """Walk the tets around edge ``(tets[t, i], tets[t, j])``.
 
@@ -612,12 +752,15 @@ def _edge_ring(
     ordered so that ``(u, v, ring_p[s], ring_p[s + 1])`` is positively oriented and
     is tet ``ring_t[s]``.  Returns ``n``, or 0 when the edge cannot be removed: it
     reaches the boundary, a face around it is locked, the ring exceeds
-    :data:`MAX_RING` tets, or the links are inconsistent.
+    :data:`MAX_RING` tets, or the links are inconsistent.  Also 0, as soon as it
+    is found, when another tet ``r`` of the ring has ``r < limit`` and
+    ``seen[r]`` (the quality driver: the edge was tried from ``r`` already);
+    ``limit <= 0`` never reads ``seen``.
     """
     u = tets[t, i]
     v = tets[t, j]
-    x = -1
-    y = -1
+    x = _I64(-1)  # _I64: a literal would compile _is_even once more
+    y = _I64(-1)
     for s in range(4):
         if s != i and s != j:
             if x < 0:
@@ -626,6 +769,10 @@ def _edge_ring(
                 y = s
     if not _is_even(i, j, x, y):
         x, y = y, x
+    # the ring closes through the face of t omitting y: check that tet first
+    back = nbr[t, y]
+    if 0 <= back < limit and seen[back]:
+        return 0
     ring_t[0] = t
     ring_p[0] = tets[t, x]
     ring_p[1] = tets[t, y]
@@ -640,7 +787,7 @@ def _edge_ring(
             return 0
         if nxt == t:
             break
-        if n >= MAX_RING:
+        if n >= MAX_RING or (nxt < limit and seen[nxt]):
             return 0
         pn = ring_p[n]
         ix = -1
@@ -704,12 +851,16 @@ def _all_positive(points: FloatArray, newv: IndexArray, n_new: int) -> bool:
 
 
 @numba.njit(cache=True)
-def _face_has(f0: int, f1: int, f2: int, row: IndexArray, skip: int) -> bool:
-    """Whether the face of ``row`` omitting local ``skip`` is the set {f0, f1, f2}."""
+def _face_has(f0: int, f1: int, f2: int, rows: IndexArray, row: int, skip: int) -> bool:
+    """Whether the face of ``rows[row]`` omitting local ``skip`` is {f0, f1, f2}.
+
+    Takes the row index, not a row view: a view costs numba two atomic
+    reference-count updates.
+    """
     hits = 0
     for s in range(4):
         if s != skip:
-            q = row[s]
+            q = rows[row, s]
             if q == f0 or q == f1 or q == f2:
                 hits += 1
     return hits == 3
@@ -774,14 +925,14 @@ def _apply_flip(
                             and newv[r, kk] != f1
                             and newv[r, kk] != f2
                         ):
-                            if _face_has(f0, f1, f2, newv[r], kk):
+                            if _face_has(f0, f1, f2, newv, r, kk):
                                 found = -2 - r
                             break
                 if found != -1:
                     break
             if found == -1:
                 for q in range(n_out):
-                    if _face_has(f0, f1, f2, tets[outer[q, 0]], outer[q, 1]):
+                    if _face_has(f0, f1, f2, tets, outer[q, 0], outer[q, 1]):
                         found = q
                         break
             if found == -1:
@@ -844,37 +995,73 @@ def _grow(
     parent: IndexArray,
     alive: BoolArray,
     free: IndexArray,
-    extra: BoolArray,
-) -> tuple[
-    IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray, BoolArray
-]:
-    """Return copies of the per-slot arrays with 1.5 times the capacity."""
+) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
+    """Return copies of the per-slot arrays with 1.5 times the capacity.
+
+    Element loops and ``np.empty`` only: numba's slice assignment drags in the
+    formatting of its shape-mismatch error (seconds of compile time), and every
+    other array constructor is one more compilation.
+    """
     cap = tets.shape[0]
     new_cap = cap + cap // 2 + 64
-    t2 = np.zeros((new_cap, 4), dtype=np.int64)
-    n2 = np.full((new_cap, 4), -1, dtype=np.int64)
-    l2 = np.zeros((new_cap, 4), dtype=np.bool_)
-    p2 = np.full(new_cap, -1, dtype=np.int64)
-    a2 = np.zeros(new_cap, dtype=np.bool_)
-    f2 = np.zeros(new_cap, dtype=np.int64)
-    e2 = np.zeros(new_cap, dtype=np.bool_)
-    t2[:cap] = tets
-    n2[:cap] = nbr
-    l2[:cap] = lk
-    p2[:cap] = parent
-    a2[:cap] = alive
-    f2[:cap] = free
-    e2[: extra.shape[0]] = extra
-    return t2, n2, l2, p2, a2, f2, e2
+    t2 = np.empty((new_cap, 4), dtype=np.int64)
+    n2 = np.empty((new_cap, 4), dtype=np.int64)
+    l2 = np.empty((new_cap, 4), dtype=np.bool_)
+    for s in range(new_cap):
+        old = s < cap
+        for k in range(4):
+            t2[s, k] = tets[s, k] if old else 0
+            n2[s, k] = nbr[s, k] if old else -1
+            l2[s, k] = lk[s, k] if old else False
+    return (
+        t2,
+        n2,
+        l2,
+        _grown_ints(parent, new_cap, _I64(-1)),
+        _grown_bools(alive, new_cap),
+        _grown_ints(free, new_cap, _I64(0)),
+    )
+
+
+@numba.njit(cache=True)
+def _grown_ints(a: IndexArray, new_cap: int, fill: int) -> IndexArray:
+    out = np.empty(new_cap, dtype=np.int64)
+    for s in range(new_cap):
+        out[s] = a[s] if s < a.shape[0] else fill
+    return out
+
+
+@numba.njit(cache=True)
+def _grown_bools(a: BoolArray, new_cap: int) -> BoolArray:
+    out = np.empty(new_cap, dtype=np.bool_)
+    for s in range(new_cap):
+        out[s] = a[s] if s < a.shape[0] else False
+    return out
+
+
+@numba.njit(cache=True)
+def _grown_floats(a: FloatArray, new_cap: int) -> FloatArray:
+    out = np.empty(new_cap, dtype=np.float64)
+    for s in range(new_cap):
+        out[s] = a[s] if s < a.shape[0] else 0.0
+    return out
+
+
+@numba.njit(cache=True)
+def _grown_pairs(a: IndexArray, n: int) -> IndexArray:
+    """A ``(2 * len + 16, 2)`` copy of the first ``n`` rows of ``a``."""
+    out = np.empty((2 * a.shape[0] + 16, 2), dtype=np.int64)
+    for s in range(n):
+        out[s, 0] = a[s, 0]
+        out[s, 1] = a[s, 1]
+    return out
 
 
 @numba.njit(cache=True)
 def _push(stack: IndexArray, sp: int, t: int, k: int) -> IndexArray:
     """Push ``(t, k)`` at ``stack[sp]``, growing the stack when full."""
     if sp >= stack.shape[0]:
-        bigger = np.empty((2 * stack.shape[0] + 16, 2), dtype=np.int64)
-        bigger[: stack.shape[0]] = stack
-        stack = bigger
+        stack = _grown_pairs(stack, sp)
     stack[sp, 0] = t
     stack[sp, 1] = k
     return stack
@@ -936,10 +1123,11 @@ def _delaunay_kernel(
     guard: int,
 ) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
     """Joe's flip loop; ``guard`` >= 0 also vetoes flips lowering that metric."""
-    counts = np.zeros(len(FLIP_KINDS), dtype=np.int64)
+    counts = np.zeros(_N_KINDS, dtype=np.int64)
     m = ctr[0]
     stack = np.empty((2 * m + 16, 2), dtype=np.int64)
-    sp = 0
+    # _I64(...), not literals: a literal argument compiles a callee once more
+    sp = _I64(0)
     for t in range(m):
         for k in range(4):
             o = nbr[t, k]
@@ -948,7 +1136,7 @@ def _delaunay_kernel(
                 sp += 1
     # non-Delaunay faces that admitted no flip; retried after other flips
     waiting = np.empty((64, 2), dtype=np.int64)
-    n_wait = 0
+    n_wait = _I64(0)
     flips_at_retry = -1
     old = np.empty(MAX_RING, dtype=np.int64)
     newv = np.empty((_MAX_NEW, 4), dtype=np.int64)
@@ -958,7 +1146,7 @@ def _delaunay_kernel(
     ring_t = np.empty(MAX_RING + 1, dtype=np.int64)
     ring_p = np.empty(MAX_RING + 2, dtype=np.int64)
     tris = np.empty((MAX_RING - 2, 3), dtype=np.int64)
-    dummy = np.zeros(0, dtype=np.bool_)
+    no_seen = np.zeros(0, dtype=np.bool_)
     n_flips = 0
     n_new = 0
     while n_flips < max_flips:
@@ -984,8 +1172,8 @@ def _delaunay_kernel(
         if e < 0:
             continue
         if ctr[0] + _MAX_NEW >= tets.shape[0]:
-            tets, nbr, lk, parent, alive, free, dummy = _grow(
-                tets, nbr, lk, parent, alive, free, dummy
+            tets, nbr, lk, parent, alive, free = _grow(
+                tets, nbr, lk, parent, alive, free
             )
         # 2-3: tet t with one face vertex x replaced by e, for each x
         bad = -1
@@ -1012,22 +1200,22 @@ def _delaunay_kernel(
             kind = 0
         elif n_bad == 1:
             # de passes across the edge of abc opposite local vertex `bad`
-            ei = -1
-            ej = -1
+            ei = _I64(-1)
+            ej = _I64(-1)
             for s in range(4):
                 if s != k and s != bad:
                     if ei < 0:
                         ei = s
                     else:
                         ej = s
-            n = _edge_ring(tets, nbr, lk, t, ei, ej, ring_t, ring_p)
+            n = _edge_ring(tets, nbr, lk, t, ei, ej, ring_t, ring_p, no_seen, _I64(0))
             u = tets[t, ei]
             v = tets[t, ej]
             if n == 3:
                 tris[0, 0] = 0
                 tris[0, 1] = 1
                 tris[0, 2] = 2
-                n_new = _ring_tets(u, v, ring_p, tris, 1, newv)
+                n_new = _ring_tets(u, v, ring_p, tris, _I64(1), newv)
             elif n == 4 and worst > -COPLANAR_EPS:
                 # d is ring_p[0] or ring_p[1]; e must sit opposite to it
                 pd = 0 if ring_p[0] == d else 1
@@ -1035,7 +1223,7 @@ def _delaunay_kernel(
                     for s in range(3):
                         tris[0, s] = (pd + s) % 4
                         tris[1, s] = (pd + 2 + s) % 4
-                    n_new = _ring_tets(u, v, ring_p, tris, 2, newv)
+                    n_new = _ring_tets(u, v, ring_p, tris, _I64(2), newv)
             if n_new > 0 and _all_positive(points, newv, n_new):
                 for s in range(n):
                     old[s] = ring_t[s]
@@ -1092,9 +1280,7 @@ def _delaunay_kernel(
                         sp += 1
         else:
             if n_wait >= waiting.shape[0]:
-                bigger = np.empty((2 * waiting.shape[0], 2), dtype=np.int64)
-                bigger[:n_wait] = waiting[:n_wait]
-                waiting = bigger
+                waiting = _grown_pairs(waiting, n_wait)
             waiting[n_wait, 0] = t
             waiting[n_wait, 1] = k
             n_wait += 1
@@ -1102,42 +1288,50 @@ def _delaunay_kernel(
 
 
 @numba.njit(cache=True)
-def _tet_score(
-    points: FloatArray, metric: int, a: int, b: int, c: int, d: int, floor: float
-) -> float:
-    """Quality of ``abcd`` if safely positive and above ``floor``, else ``-inf``."""
-    if not _orient_scaled(points, a, b, c, d) > VOLUME_EPS:
-        return _NO_QUALITY
-    q = _quality(points, metric, a, b, c, d)
-    return q if q > floor else _NO_QUALITY
-
-
-@numba.njit(cache=True)
-def _best_ring_triangulation(
+def _best_ring(
     points: FloatArray,
     metric: int,
     u: int,
     v: int,
     ring_p: IndexArray,
     n: int,
-    floor: float,
+    by_sum: bool,
+    lo: float,
+    mu: float,
+    target: float,
     best: FloatArray,
     arg: IndexArray,
     tris: IndexArray,
+    todo: IndexArray,
 ) -> float:
-    """Triangulate the ring polygon maximising the minimum quality of the new tets.
+    """Triangulate the ring polygon ``p_0 .. p_{n-1}`` best, by Klincsek's DP.
 
-    Klincsek's dynamic programme: ``best[i, j]`` is the best minimum over the
-    sub-polygon ``p_i .. p_j``; triangle ``(i, k, j)`` is worth the worse of its two
-    tets (coned to ``v`` and ``u``).  Only triangulations whose every tet is safely
-    positive and better than ``floor`` count, which prunes most of the table.
-    ``best`` and ``arg`` are ``(MAX_RING, MAX_RING)`` scratch.  Writes the ``n - 2``
-    triangles to ``tris`` and returns their minimum quality, or ``-inf`` if no
-    triangulation beats ``floor``.
+    Each triangle ``(i, k, j)`` is coned to ``v`` and ``u``, giving two tets;
+    ``best[i, j]`` is the best value over the sub-polygon ``p_i .. p_j``.  Only
+    safely positive tets count.
+
+    ``by_sum`` False: maximise the minimum quality over triangulations whose
+    every tet scores ``> lo``; ``best`` prunes every triangle that cannot beat
+    what is known.  Returns that minimum, or ``-inf`` if no triangulation beats
+    ``lo`` (``mu`` and ``target`` are unused).
+
+    ``by_sum`` True: maximise ``sum(q - mu)`` over triangulations whose every tet
+    scores ``>= lo``.  Only whether some triangulation scores more than
+    ``target`` matters, so a sub-polygon's candidate is dropped when even with
+    every other tet perfect (``q = 1``) it could not reach ``target``: this bound
+    prunes most quality evaluations and never changes the answer.  Returns the
+    score (``> target``), or ``-inf``.
+
+    ``best`` and ``arg`` are ``(MAX_RING, MAX_RING)`` scratch, ``todo`` is
+    ``(MAX_RING, 2)``.  On success writes the ``n - 2`` triangles to ``tris``.
     """
+    room = 2.0 * (_QMAX - mu)  # the most one triangle (two tets) adds to a sum
+    edge = 0.0 if by_sum else np.inf  # value of a polygon edge (no triangle)
     for i in range(n - 1):
-        best[i, i + 1] = np.inf
+        best[i, i + 1] = edge
     for span in range(2, n):
+        # the sub-polygon p_i .. p_j holds span - 1 triangles, the rest n - 1 - span
+        need = target - (n - 1 - span) * room
         for i in range(n - span):
             j = i + span
             b = _NO_QUALITY
@@ -1145,31 +1339,60 @@ def _best_ring_triangulation(
             pi = ring_p[i]
             pj = ring_p[j]
             for k in range(i + 1, j):
-                q = min(best[i, k], best[k, j])
-                if not q > max(b, floor):
-                    continue  # cannot beat what we have
+                if by_sum:
+                    val = best[i, k] + best[k, j]
+                    if not val + room > max(b, need):
+                        continue  # -inf parts, or cannot matter
+                else:
+                    val = min(best[i, k], best[k, j])
+                    if not val > max(b, lo):
+                        continue  # cannot beat what we have
                 pk = ring_p[k]
-                q = min(q, _tet_score(points, metric, pi, pk, pj, v, floor))
-                if q > b:
-                    q = min(q, _tet_score(points, metric, pk, pi, pj, u, floor))
-                if q > b:
-                    b = q
+                q = _tet_quality(points, metric, pi, pk, pj, v)
+                if by_sum:
+                    if not q >= lo:
+                        continue
+                    val += q - mu
+                    if not val + 0.5 * room > max(b, need):
+                        continue
+                else:
+                    val = min(val, q if q > lo else _NO_QUALITY)
+                    if not val > b:
+                        continue
+                q = _tet_quality(points, metric, pk, pi, pj, u)
+                if by_sum:
+                    if not q >= lo:
+                        continue
+                    val += q - mu
+                else:
+                    val = min(val, q if q > lo else _NO_QUALITY)
+                if val > b:
+                    b = val
                     bk = k
+            if by_sum and not b > need:
+                b = _NO_QUALITY
+                bk = -1
             best[i, j] = b
             arg[i, j] = bk
     if arg[0, n - 1] < 0:
         return _NO_QUALITY
-    # read the triangles back out of the table (an explicit stack of spans)
-    todo_i = np.empty(n, dtype=np.int64)
-    todo_j = np.empty(n, dtype=np.int64)
-    todo_i[0] = 0
-    todo_j[0] = n - 1
+    _read_triangles(arg, n, tris, todo)
+    return best[0, n - 1]
+
+
+@numba.njit(cache=True)
+def _read_triangles(
+    arg: IndexArray, n: int, tris: IndexArray, todo: IndexArray
+) -> None:
+    """Read the ``n - 2`` triangles of a ring triangulation out of ``arg``."""
+    todo[0, 0] = 0
+    todo[0, 1] = n - 1
     n_todo = 1
     n_tris = 0
     while n_todo > 0:
         n_todo -= 1
-        i = todo_i[n_todo]
-        j = todo_j[n_todo]
+        i = todo[n_todo, 0]
+        j = todo[n_todo, 1]
         if j - i < 2:
             continue
         k = arg[i, j]
@@ -1177,12 +1400,11 @@ def _best_ring_triangulation(
         tris[n_tris, 1] = k
         tris[n_tris, 2] = j
         n_tris += 1
-        todo_i[n_todo] = i
-        todo_j[n_todo] = k
-        todo_i[n_todo + 1] = k
-        todo_j[n_todo + 1] = j
+        todo[n_todo, 0] = i
+        todo[n_todo, 1] = k
+        todo[n_todo + 1, 0] = k
+        todo[n_todo + 1, 1] = j
         n_todo += 2
-    return best[0, n - 1]
 
 
 @numba.njit(cache=True)
@@ -1197,19 +1419,126 @@ def _quality_kernel(
     ctr: IndexArray,
     cand: BoolArray,
     metric: int,
+    objective: int,
     min_gain: float,
+    floor: float,
+    skip_above: float,
     max_passes: int,
     max_flips: int,
 ) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
-    counts = np.zeros(len(FLIP_KINDS), dtype=np.int64)
-    qual = np.zeros(tets.shape[0], dtype=np.float64)
+    """Quality flips; ``objective`` indexes :data:`OBJECTIVES`.
+
+    ``floor`` NaN means the input's minimum quality; ``skip_above`` +inf means
+    no tet is too good to start from.  The visits run in :func:`_quality_sweep`,
+    which returns when the arrays need to grow: reassigning arrays inside the hot
+    loop would cost numba reference counting on every iteration.
+    """
+    counts = np.zeros(_N_KINDS, dtype=np.int64)
+    cap = tets.shape[0]
+    qual = np.zeros(cap, dtype=np.float64)
     for t in range(ctr[0]):
         qual[t] = _quality(
             points, metric, tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
         )
-    nxt_cand = np.zeros(tets.shape[0], dtype=np.bool_)
+    if floor != floor:
+        floor = np.inf if ctr[0] > 0 else 0.0
+        for t in range(ctr[0]):
+            floor = min(floor, qual[t])
+    # start[t]: t is visited in this pass; nxt[t]: in the next (created by this)
+    start = np.zeros(cap, dtype=np.bool_)
+    nxt = np.zeros(cap, dtype=np.bool_)
+    by_sum = objective == 1
+    n_flips = _I64(0)
+    for _pass in range(max_passes):
+        flips_before = n_flips
+        # the mesh's total quality and tet count: mu = total / count is kept
+        # exact as flips are applied, and rebuilt every pass (no drift)
+        total = 0.0
+        count = _I64(0)
+        for s in range(ctr[0]):
+            start[s] = cand[s] and alive[s] and not qual[s] >= skip_above
+            if alive[s]:
+                total += qual[s]
+                count += 1
+        t = _I64(0)
+        while True:
+            t, n_flips, total, count = _quality_sweep(
+                points,
+                tets,
+                nbr,
+                lk,
+                parent,
+                alive,
+                free,
+                ctr,
+                start,
+                nxt,
+                qual,
+                counts,
+                t,
+                n_flips,
+                total,
+                count,
+                metric,
+                by_sum,
+                min_gain,
+                floor,
+                max_flips,
+            )
+            if t >= ctr[0] or n_flips >= max_flips:
+                break
+            tets, nbr, lk, parent, alive, free = _grow(
+                tets, nbr, lk, parent, alive, free
+            )
+            new_cap = tets.shape[0]
+            cand = _grown_bools(cand, new_cap)
+            start = _grown_bools(start, new_cap)
+            nxt = _grown_bools(nxt, new_cap)
+            qual = _grown_floats(qual, new_cap)
+        if n_flips == flips_before or n_flips >= max_flips:
+            break
+        # next pass: only tets created by this one can offer new flips
+        for s in range(ctr[0]):
+            cand[s] = nxt[s]
+            nxt[s] = False
+    return tets, nbr, lk, parent, alive, counts
+
+
+@numba.njit(cache=True)
+def _quality_sweep(
+    points: FloatArray,
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    free: IndexArray,
+    ctr: IndexArray,
+    start: BoolArray,
+    nxt: BoolArray,
+    qual: FloatArray,
+    counts: IndexArray,
+    t: int,
+    n_flips: int,
+    total: float,
+    count: int,
+    metric: int,
+    by_sum: bool,
+    min_gain: float,
+    floor: float,
+    max_flips: int,
+) -> tuple[int, int, float, int]:
+    """Visit the starting tets from ``t`` on, flipping where the objective gains.
+
+    Each visit tries the tet's 4 faces (2-3) and then its 6 edges (edge
+    removal), in that order.  ``total`` and ``count`` (the mesh's total quality
+    and tet count) are kept up to date.  Returns ``(t, n_flips, total, count)``;
+    ``t < ctr[0]`` and ``n_flips < max_flips`` means the arrays must grow before
+    tet ``t`` can be visited.
+    """
     old = np.empty(MAX_RING, dtype=np.int64)
     newv = np.empty((_MAX_NEW, 4), dtype=np.int64)
+    q_new = np.empty(_MAX_NEW, dtype=np.float64)
     ids = np.empty(_MAX_NEW, dtype=np.int64)
     outer = np.empty((4 * MAX_RING, 5), dtype=np.int64)
     match = np.empty((_MAX_NEW, 4), dtype=np.int64)
@@ -1218,155 +1547,141 @@ def _quality_kernel(
     tris = np.empty((MAX_RING - 2, 3), dtype=np.int64)
     best = np.empty((MAX_RING, MAX_RING), dtype=np.float64)
     arg = np.empty((MAX_RING, MAX_RING), dtype=np.int64)
-    n_flips = 0
-    for _pass in range(max_passes):
-        flips_before = n_flips
-        t = 0
-        while t < ctr[0] and n_flips < max_flips:
-            if not (alive[t] and cand[t]):
-                t += 1
-                continue
-            if ctr[0] + _SLOTS_PER_VISIT >= tets.shape[0]:
-                cap_before = tets.shape[0]
-                tets, nbr, lk, parent, alive, free, cand = _grow(
-                    tets, nbr, lk, parent, alive, free, cand
-                )
-                bigger = np.zeros(tets.shape[0], dtype=np.float64)
-                bigger[:cap_before] = qual
-                qual = bigger
-                more = np.zeros(tets.shape[0], dtype=np.bool_)
-                more[:cap_before] = nxt_cand
-                nxt_cand = more
-            # 2-3 flips on the faces of t
-            for k in range(4):
-                if not alive[t]:
-                    break
+    todo = np.empty((MAX_RING, 2), dtype=np.int64)
+    while t < ctr[0] and n_flips < max_flips:
+        if not (alive[t] and start[t]):
+            t += 1
+            continue
+        if ctr[0] + _SLOTS_PER_VISIT >= tets.shape[0]:
+            return t, n_flips, total, count
+        # moves 0..3: 2-3 flip of face k; 4..9: removal of edge (i, j)
+        for move in range(10):
+            if not alive[t] or n_flips >= max_flips:
+                break
+            if move < 4:
+                k = move
                 o = nbr[t, k]
-                if o < 0 or lk[t, k] or (cand[o] and o < t and alive[o]):
-                    continue
+                if o < 0 or lk[t, k] or (start[o] and o < t and alive[o]):
+                    continue  # o < t: tried from o already
                 e = _opposite_apex(tets, t, k, o)
                 if e < 0:
                     continue
-                floor = min(qual[t], qual[o]) + min_gain
-                q_new = np.inf
+                q_t = qual[t]
+                q_o = qual[o]
+                s_old = q_t + q_o
+                # "min": every new tet > lim; "sum": every one >= lo and
+                # (s_new - 3 mu) - (s_old - 2 mu) > min_gain, i.e. s_new > need
+                lim = min(q_t, q_o) + min_gain
+                lo = min(min(q_t, q_o), floor)
+                need = s_old + total / count + min_gain
+                acc = 0.0
+                ok = True
                 for s in range(3):
                     x = (k + 1 + s) % 4
                     for r in range(4):
                         newv[s, r] = tets[t, r]
                     newv[s, x] = e
-                    q_new = min(
-                        q_new,
-                        _tet_score(
-                            points,
-                            metric,
-                            newv[s, 0],
-                            newv[s, 1],
-                            newv[s, 2],
-                            newv[s, 3],
-                            floor,
-                        ),
+                    q = _tet_quality(
+                        points, metric, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
                     )
-                    if not q_new > floor:
+                    q_new[s] = q
+                    acc += q
+                    if by_sum:
+                        ok = q >= lo and acc + (2 - s) * _QMAX > need
+                    else:
+                        ok = q > lim
+                    if not ok:
                         break
-                if not q_new > floor:
+                if not ok:
                     continue
                 old[0] = t
                 old[1] = o
-                if _apply_flip(
-                    old,
-                    2,
-                    newv,
-                    3,
-                    tets,
-                    nbr,
-                    lk,
-                    parent,
-                    alive,
-                    free,
-                    ctr,
-                    ids,
-                    outer,
-                    match,
-                ):
-                    counts[0] += 1
-                    n_flips += 1
-                    for s in range(3):
-                        slot = ids[s]
-                        qual[slot] = _quality(
-                            points,
-                            metric,
-                            newv[s, 0],
-                            newv[s, 1],
-                            newv[s, 2],
-                            newv[s, 3],
-                        )
-                        nxt_cand[slot] = True
-                        cand[slot] = False
-                    if n_flips >= max_flips:
-                        break
-            # edge removal on the edges of t
-            for i in range(3):
-                for j in range(i + 1, 4):
-                    if not alive[t] or n_flips >= max_flips:
-                        break
-                    n = _edge_ring(tets, nbr, lk, t, i, j, ring_t, ring_p)
-                    if n == 0:
-                        continue
-                    skip = False
-                    q_old = qual[t]
-                    for s in range(1, n):
-                        r = ring_t[s]
-                        if cand[r] and r < t:
-                            skip = True  # tried from r earlier in this pass
-                        q_old = min(q_old, qual[r])
-                    if skip:
-                        continue
-                    u = tets[t, i]
-                    v = tets[t, j]
-                    floor = q_old + min_gain
-                    q_new = _best_ring_triangulation(
-                        points, metric, u, v, ring_p, n, floor, best, arg, tris
+                n_old = 2
+                n_new = 3
+                kind = 0
+            else:
+                i = _EDGE_I[move - 4]
+                j = _EDGE_J[move - 4]
+                # skip the edge if a ring tet r < t was a starting point: tried
+                # from r earlier in this pass.  The two ring tets next to t
+                # (across its faces at the edge) first, without a call
+                o = nbr[t, _EDGE_X[move - 4]]
+                if 0 <= o < t and start[o]:
+                    continue
+                o = nbr[t, _EDGE_Y[move - 4]]
+                if 0 <= o < t and start[o]:
+                    continue
+                n = _edge_ring(tets, nbr, lk, t, i, j, ring_t, ring_p, start, t)
+                if n == 0:
+                    continue
+                q_old = qual[t]
+                s_old = qual[t]
+                for s in range(1, n):
+                    r = ring_t[s]
+                    q_old = min(q_old, qual[r])
+                    s_old += qual[r]
+                u = tets[t, i]
+                v = tets[t, j]
+                if by_sum:
+                    mu = total / count
+                    lo = min(q_old, floor)
+                    target = s_old - n * mu + min_gain
+                else:
+                    mu = 0.0
+                    lo = q_old + min_gain
+                    target = lo
+                got = _best_ring(
+                    points,
+                    metric,
+                    u,
+                    v,
+                    ring_p,
+                    n,
+                    by_sum,
+                    lo,
+                    mu,
+                    target,
+                    best,
+                    arg,
+                    tris,
+                    todo,
+                )
+                if not got > target:
+                    continue
+                n_new = _ring_tets(u, v, ring_p, tris, n - 2, newv)
+                for s in range(n_new):
+                    q_new[s] = _tet_quality(
+                        points, metric, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
                     )
-                    if not q_new > floor:
-                        continue
-                    n_new = _ring_tets(u, v, ring_p, tris, n - 2, newv)
-                    for s in range(n):
-                        old[s] = ring_t[s]
-                    if _apply_flip(
-                        old,
-                        n,
-                        newv,
-                        n_new,
-                        tets,
-                        nbr,
-                        lk,
-                        parent,
-                        alive,
-                        free,
-                        ctr,
-                        ids,
-                        outer,
-                        match,
-                    ):
-                        counts[_kind_of_ring(n)] += 1
-                        n_flips += 1
-                        for s in range(n_new):
-                            slot = ids[s]
-                            qual[slot] = _quality(
-                                points,
-                                metric,
-                                newv[s, 0],
-                                newv[s, 1],
-                                newv[s, 2],
-                                newv[s, 3],
-                            )
-                            nxt_cand[slot] = True
-                            cand[slot] = False
-            t += 1
-        if n_flips == flips_before or n_flips >= max_flips:
-            break
-        # next pass: only tets created by this one can offer new flips
-        for s in range(ctr[0]):
-            cand[s] = nxt_cand[s]
-            nxt_cand[s] = False
-    return tets, nbr, lk, parent, alive, counts
+                for s in range(n):
+                    old[s] = ring_t[s]
+                n_old = n
+                kind = _kind_of_ring(n)
+            if _apply_flip(
+                old,
+                n_old,
+                newv,
+                n_new,
+                tets,
+                nbr,
+                lk,
+                parent,
+                alive,
+                free,
+                ctr,
+                ids,
+                outer,
+                match,
+            ):
+                counts[kind] += 1
+                n_flips += 1
+                total -= s_old
+                count += n_new - n_old
+                for s in range(n_new):
+                    slot = ids[s]
+                    qual[slot] = q_new[s]
+                    total += q_new[s]
+                    nxt[slot] = True
+                    start[slot] = False
+        t += 1
+    return t, n_flips, total, count

@@ -1,0 +1,159 @@
+"""Speed and memory: ``odt improve --cycles 10`` beside Gmsh's and MMG's optimisers.
+
+    python benchmarks/perf.py [MESH ...] [--repeat 2] [--peers gmsh,mmg]
+                              [--markdown FILE]
+
+With no MESH it takes ``benchmarks/meshes/cube.msh`` (~57k tets), ``cube_200k.msh``,
+``cube_445k.msh`` and ``cube_1m.msh`` (make them with
+``python benchmarks/make_meshes.py --sizes medium,large``).  Every run is a whole
+process (start-up, read, optimise, write) timed from spawn to exit, with its peak
+resident memory from ``wait4``; runs alternate between tools and repeat, and the
+table shows the best time of each tool, the ratios of odt's time to each peer's
+(measured in the same run of this script), time per tet per cycle and memory per
+tet, and the quality each tool reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import peers  # noqa: E402
+
+DEFAULT = ["cube.msh", "cube_200k.msh", "cube_445k.msh", "cube_1m.msh"]
+
+
+def run_odt(in_path: Path, out_path: Path, cycles: int) -> dict[str, Any]:
+    """One whole ``odt improve`` process: wall seconds, peak RSS, its report."""
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "r.json"
+        cmd = [
+            sys.executable,
+            "-m",
+            "odt_cli",
+            "improve",
+            str(in_path),
+            str(out_path),
+            "--quiet",
+            "--cycles",
+            str(cycles),
+            "--json",
+            str(report),
+        ]
+        start = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - start
+        code = os.waitstatus_to_exitcode(status)
+        err = proc.stderr.read().decode() if proc.stderr else ""
+        if code != 0:
+            raise RuntimeError(f"odt failed ({code}): {err[-300:]}")
+        data = json.loads(report.read_text())
+    return {"wall": wall, "rss_mb": usage.ru_maxrss / 1024.0, "report": data}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Alternate odt and the peers on each mesh and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("meshes", nargs="*", type=Path)
+    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--cycles", type=int, default=10)
+    parser.add_argument("--peers", default="gmsh,mmg")
+    parser.add_argument("--markdown", type=Path)
+    ns = parser.parse_args(argv)
+    meshes = ns.meshes or [
+        HERE / "meshes" / n for n in DEFAULT if (HERE / "meshes" / n).exists()
+    ]
+    peer_names = [p for p in ns.peers.split(",") if p]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for path in meshes:
+            ref = peers.read_tet_mesh(path)
+            n_tets = len(ref.tets)
+            best: dict[str, dict[str, Any]] = {}
+            for _ in range(ns.repeat):
+                for tool in ["odt", *peer_names]:
+                    if tool == "odt":
+                        out = Path(tmp) / "odt.vtu"
+                        res = run_odt(path, out, ns.cycles)
+                        wall, rss = res["wall"], res["rss_mb"]
+                    else:
+                        out = Path(tmp) / f"{tool}{peers.DEFAULT_SUFFIX[tool]}"
+                        proc = peers.run_peer_process(tool, path, out)
+                        if proc.returncode != 0:
+                            continue
+                        wall, rss = proc.wall_seconds, proc.peak_rss_mb
+                    if tool not in best or wall < best[tool]["wall"]:
+                        got = peers.read_tet_mesh(out)
+                        best[tool] = {
+                            "wall": wall,
+                            "rss_mb": rss,
+                            **peers.quality_summary(got.points, got.tets),
+                        }
+            row = {
+                "mesh": path.name,
+                "tets": n_tets,
+                **{f"{t}": v for t, v in best.items()},
+            }
+            rows.append(row)
+            _print(row, peer_names, ns.cycles)
+    if ns.markdown:
+        ns.markdown.write_text(markdown(rows, peer_names, ns.cycles))
+    return 0
+
+
+def _line(row: dict[str, Any], peer_names: list[str], cycles: int) -> list[str]:
+    o = row["odt"]
+    cells = [
+        row["mesh"],
+        f"{row['tets']:,}",
+        f"{o['wall']:.2f}",
+        f"{1e6 * o['wall'] / (row['tets'] * cycles):.2f}",
+        f"{1024 * o['rss_mb'] / row['tets']:.2f}",
+        f"{o['rho_min']:.3f}/{o['rho_mean']:.3f}",
+    ]
+    for p in peer_names:
+        if p in row:
+            q = row[p]
+            cells += [
+                f"{q['wall']:.2f}",
+                f"{o['wall'] / q['wall']:.2f}",
+                f"{q['rho_min']:.3f}/{q['rho_mean']:.3f}",
+            ]
+        else:
+            cells += ["-", "-", "-"]
+    return cells
+
+
+def _header(peer_names: list[str]) -> list[str]:
+    h = ["mesh", "tets", "odt s", "odt us/tet/cycle", "odt KB/tet", "odt rho min/mean"]
+    for p in peer_names:
+        h += [f"{p} s", f"odt/{p}", f"{p} rho min/mean"]
+    return h
+
+
+def _print(row: dict[str, Any], peer_names: list[str], cycles: int) -> None:
+    print(" | ".join(_header(peer_names)))
+    print(" | ".join(_line(row, peer_names, cycles)), flush=True)
+
+
+def markdown(rows: list[dict[str, Any]], peer_names: list[str], cycles: int) -> str:
+    """The table as markdown."""
+    h = _header(peer_names)
+    out = ["| " + " | ".join(h) + " |", "|" + "---|" * len(h)]
+    out += ["| " + " | ".join(_line(r, peer_names, cycles)) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
