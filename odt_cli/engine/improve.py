@@ -37,11 +37,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from .boundary import slide_constraints
 from .invariants import violations, volume_floor
 from .kernels import METRIC_IDS, tet_qualities
 from .mesh import TetMesh
 from .odt import smooth_odt
-from .optimize import optimize_vertices, smooth_mean_quality
+from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, radius_ratios, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
 
@@ -96,6 +97,10 @@ class ImproveOptions:
         Seeds the chaos search.
     check_every_cycle : bool
         Run the full invariant check after every cycle, not only at the end.
+    boundary : {"fixed", "slide"}
+        ``"slide"`` lets the quality phase move boundary vertices within flat
+        facets and along straight feature edges (see :mod:`boundary`); the
+        geometry and the boundary faces stay the same.
     """
 
     cycles: int = 10
@@ -113,9 +118,14 @@ class ImproveOptions:
     seed: int | None = 0
     check_every_cycle: bool = False
     delaunay_guard: bool = False
+    boundary: str = "fixed"
     smooth_guard: float | None = None
 
     def __post_init__(self) -> None:
+        if self.boundary not in ("fixed", "slide"):
+            raise ValueError(
+                f"boundary must be 'fixed' or 'slide', got {self.boundary!r}"
+            )
         if self.quality not in QUALITY_CHOICES:
             raise ValueError(
                 f"quality must be one of {sorted(QUALITY_CHOICES)}, "
@@ -215,6 +225,7 @@ class _State:
     locked: BoolArray
     neighbors: IndexArray
     parent: IndexArray  # into the tets of the input mesh
+    slide: SlideConstraints | None = None
 
     def qualities(self, metric: str) -> FloatArray:
         """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names)."""
@@ -256,12 +267,16 @@ def improve(
     rng = np.random.default_rng(opts.seed)
     before = summarize(mesh, threshold=opts.threshold)
     movable = mesh.free_vertex_mask
+    slide = slide_constraints(mesh) if opts.boundary == "slide" else None
+    # the quality phase may also move the boundary vertices that can slide
+    q_movable = movable | (slide.mode > 0) if slide is not None else movable
     state = _State(
         points=np.array(mesh.points),
         tets=np.array(mesh.tets),
         locked=mesh.locked_faces,
         neighbors=mesh.neighbors,
         parent=np.arange(mesh.n_tets),
+        slide=slide,
     )
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
@@ -298,10 +313,12 @@ def improve(
         )
         q_flips = optimized = 0
         if opts.quality_phase:
-            q_flips, optimized = _repair(state, movable, opts, limit=opts.sliver_limit)
+            q_flips, optimized = _repair(
+                state, q_movable, opts, limit=opts.sliver_limit
+            )
         problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
-            problem = "; ".join(violations(mesh, _to_mesh(mesh, state)))
+            problem = "; ".join(violations(mesh, _to_mesh(mesh, state), slide=slide))
         if problem:
             rolled_back.append(f"cycle {cycle}: {problem}")
             stop_reason = f"invariant violated in cycle {cycle}, rolled back"
@@ -340,7 +357,7 @@ def improve(
         # the final phase starts from the best cycle: on boundary-dominated meshes
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         _restore(state, best)
-        _polish(state, movable, opts)
+        _polish(state, q_movable, opts)
         if (
             _cheap_check(state, n_locked, n_flat)
             or float(state.qualities("radius_ratio").min()) < in_min
@@ -358,7 +375,7 @@ def improve(
             # the paper's method alone is reported as it is: ODT + Delaunay is
             # blind to slivers and can lower the worst tet
             stop_reason += "; the minimum quality dropped (paper's method alone)"
-    problems = violations(mesh, final)
+    problems = violations(mesh, final, slide=slide)
     if problems:
         rolled_back.extend(problems)
         stop_reason = "invariant violated; returned the input unchanged"
@@ -440,7 +457,9 @@ def _repair(
     worst = np.full(len(state.points), np.inf)
     np.minimum.at(worst, state.tets[bad].reshape(-1), np.repeat(q[bad], 4))
     vs = vs[np.argsort(worst[vs], kind="stable")]
-    opt = optimize_vertices(state.points, state.tets, vs, metric=opt_metric)
+    opt = optimize_vertices(
+        state.points, state.tets, vs, metric=opt_metric, slide=state.slide
+    )
     state.points = opt.points
     flips += state.flipped(
         flip_to_quality(
@@ -487,6 +506,7 @@ def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
             floor=max(float(q.min()), opts.worst_floor),
             guard="dihedral",
             guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),
+            slide=state.slide,
         )
         state.points = res.points
         # flips that raise the mean (a min-objective flip can lower it: 2-3 flips

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .boundary import slide_violations
 from .mesh import TetMesh
+from .optimize import SlideConstraints
 from .quality import signed_volumes
 from .topology import TET_EDGES, face_keys
 
@@ -22,12 +24,17 @@ def volume_floor(tet_points: np.ndarray) -> np.ndarray:
 
 
 def violations(
-    before: TetMesh, after: TetMesh, *, rtol: float = VOLUME_RTOL
+    before: TetMesh,
+    after: TetMesh,
+    *,
+    rtol: float = VOLUME_RTOL,
+    slide: SlideConstraints | None = None,
 ) -> list[str]:
     """Return what ``after`` breaks of the invariants relative to ``before``.
 
     Checked: same vertex count; constrained vertices (on the boundary, interfaces
-    or embedded faces) not moved; no inverted tet and no more flat tets than
+    or embedded faces) not moved, or with ``slide`` moved only within their plane
+    or along their line; no inverted tet and no more flat tets than
     before; every constrained face of ``before`` still a face, with the same
     number of constrained faces; total and per-region volume within ``rtol``;
     every face used by at most two tets.
@@ -42,7 +49,9 @@ def violations(
         problems.append(f"vertex count changed: {before.n_points} -> {after.n_points}")
         return problems
     fixed = ~before.free_vertex_mask
-    if not np.array_equal(after.points[fixed], before.points[fixed]):
+    if slide is not None:
+        problems.extend(slide_violations(before, after.points, slide))
+    elif not np.array_equal(after.points[fixed], before.points[fixed]):
         n_moved = int(
             np.count_nonzero((after.points[fixed] != before.points[fixed]).any(axis=1))
         )

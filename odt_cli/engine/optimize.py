@@ -41,11 +41,48 @@ IndexArray = npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True)
+class SlideConstraints:
+    """How boundary vertices may move under ``--boundary slide``.
+
+    ``mode[v]``: 0 moves freely (interior), 1 slides in the plane of unit normal
+    ``direction[v]``, 2 slides along the line of unit direction ``direction[v]``.
+    """
+
+    mode: npt.NDArray[np.int8]
+    direction: FloatArray
+
+
+def _slide_arrays(
+    slide: SlideConstraints | None, n: int
+) -> tuple[npt.NDArray[np.int8], FloatArray]:
+    if slide is None:
+        return np.zeros(n, dtype=np.int8), np.zeros((n, 3))
+    return (
+        np.ascontiguousarray(slide.mode, dtype=np.int8),
+        np.ascontiguousarray(slide.direction, dtype=np.float64),
+    )
+
+
+@dataclass(frozen=True)
 class OptimizeResult:
     """New coordinates and how many vertices moved."""
 
     points: FloatArray
     moved: int
+
+
+@numba.njit(cache=True, inline="always")
+def _project(
+    mode: int, d: np.ndarray, x: float, y: float, z: float
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Project a step on what a vertex may do: 0 any, 1 plane of normal d, 2 line d."""
+    if mode == 1:
+        s = x * d[0] + y * d[1] + z * d[2]
+        return x - s * d[0], y - s * d[1], z - s * d[2]
+    if mode == 2:
+        s = x * d[0] + y * d[1] + z * d[2]
+        return s * d[0], s * d[1], s * d[2]
+    return x, y, z
 
 
 @numba.njit(cache=True, inline="always")
@@ -91,6 +128,8 @@ def _optimize_kernel(
     metric: int,
     max_steps: int,
     active_gap: float,
+    slide_mode: np.ndarray,
+    slide_dir: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     moved = 0
     max_star = 0
@@ -139,6 +178,13 @@ def _optimize_kernel(
                         xt[c] = x[c] - fd
                         qm = _tet_quality_at(points, tets, t, v, xt, metric)
                         grads[n_act, c] = (qp - qm) / (2.0 * fd)
+                    grads[n_act, 0], grads[n_act, 1], grads[n_act, 2] = _project(
+                        slide_mode[v],
+                        slide_dir[v],
+                        grads[n_act, 0],
+                        grads[n_act, 1],
+                        grads[n_act, 2],
+                    )
                     n_act += 1
             # min-norm point of the convex hull of the gradients (Gilbert)
             z0, z1, z2 = grads[0, 0], grads[0, 1], grads[0, 2]
@@ -198,6 +244,7 @@ def optimize_vertices(
     metric: str = "radius_ratio",
     max_steps: int = 20,
     active_gap: float = 0.02,
+    slide: SlideConstraints | None = None,
 ) -> OptimizeResult:
     """Move each listed vertex to raise the minimum quality of its star.
 
@@ -218,6 +265,9 @@ def optimize_vertices(
         Ascent steps per vertex.
     active_gap : float
         Tets within this of the star's worst quality form the active set.
+    slide : SlideConstraints, optional
+        Boundary vertices that may slide: within their plane (mode 1) or along
+        their line (mode 2); every other listed vertex moves freely.
 
     Returns
     -------
@@ -238,6 +288,7 @@ def optimize_vertices(
         METRIC_IDS[metric],
         max_steps,
         active_gap,
+        *_slide_arrays(slide, len(pts)),
     )
     return OptimizeResult(pts, int(moved))
 
@@ -369,6 +420,8 @@ def _polish_rho_kernel(
     max_steps: int,
     floor: float,
     guard_floor: float,
+    slide_mode: np.ndarray,
+    slide_dir: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """``_mean_kernel`` for the radius ratio with the dihedral-sine guard, using the
     analytic gradient of :func:`rho_and_gradient` (one pass per step instead of
@@ -421,6 +474,7 @@ def _polish_rho_kernel(
         step = 0.05 * scale
         improved = False
         for _ in range(max_steps):
+            g[0], g[1], g[2] = _project(slide_mode[v], slide_dir[v], g[0], g[1], g[2])
             norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
             if norm * scale < 1e-9:
                 break
@@ -491,6 +545,7 @@ def smooth_mean_quality(
     floor: float = 0.3,
     guard: str = "dihedral",
     guard_floor: float = 0.0,
+    slide: SlideConstraints | None = None,
 ) -> OptimizeResult:
     """Move each listed vertex to raise the total quality of its star.
 
@@ -532,6 +587,7 @@ def smooth_mean_quality(
             max_steps,
             floor,
             guard_floor,
+            *_slide_arrays(slide, len(pts)),
         )
         return OptimizeResult(pts, int(moved))
     moved = _mean_kernel(
