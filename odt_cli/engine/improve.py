@@ -41,7 +41,7 @@ from .boundary import slide_constraints
 from .invariants import violations, volume_floor
 from .kernels import METRIC_IDS, tet_qualities
 from .mesh import TetMesh
-from .odt import smooth_odt
+from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, radius_ratios, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
@@ -170,6 +170,9 @@ class CycleRecord:
         }
 
 
+# Comparisons of a mesh's worst radius ratio with the input's allow this slack.
+MIN_SLACK = 1e-12
+
 # Min-objective flip passes start only from tets below this quality.
 SKIP_ABOVE = 0.5
 
@@ -281,40 +284,30 @@ def improve(
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
     last_good = _snapshot(state)
-    in_min = before.radius_ratio_min
+    # the input's worst radius ratio, less a hair: the compiled and the numpy
+    # measures differ in the last bits, and an unchanged locked sliver must count
+    # as "not worse"
+    in_min = before.radius_ratio_min - MIN_SLACK
     best = _snapshot(state)
     best_key = _rank(in_min, before.radius_ratio_min, before.radius_ratio_mean)
     history: list[CycleRecord] = []
     rolled_back: list[str] = []
     stop_reason = "cycles"
     prev_mean = before.radius_ratio_mean
+    guarded = opts.quality_phase and opts.delaunay_guard
     for cycle in range(1, opts.cycles + 1):
         t0 = time.perf_counter()
-        smooth = smooth_odt(
-            state.points,
-            state.tets,
-            movable,
-            mode=opts.mode,
-            fallback=opts.fallback,
-            min_quality=opts.smooth_guard if opts.quality_phase else None,
-            rng=rng,
+        smooth, n_flips, q_flips, optimized = _cycle(
+            state, movable, q_movable, opts, rng, guarded
         )
-        state.points = smooth.points
-        n_flips = state.flipped(
-            flip_to_delaunay(
-                state.points,
-                state.tets,
-                state.locked,
-                neighbors=state.neighbors,
-                guard_metric="radius_ratio"
-                if opts.quality_phase and opts.delaunay_guard
-                else None,
-            )
-        )
-        q_flips = optimized = 0
-        if opts.quality_phase:
-            q_flips, optimized = _repair(
-                state, q_movable, opts, limit=opts.sliver_limit
+        if opts.quality_phase and not guarded and _worst(state) < in_min:
+            # the Delaunay flips made slivers the repair could not remove (meshes
+            # whose vertices are nearly all on the boundary): redo the cycle with
+            # flips that never lower the local minimum, and keep them on
+            _restore(state, last_good)
+            guarded = True
+            smooth, n_flips, q_flips, optimized = _cycle(
+                state, movable, q_movable, opts, rng, guarded
             )
         problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
@@ -357,7 +350,7 @@ def improve(
         # the final phase starts from the best cycle: on boundary-dominated meshes
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         _restore(state, best)
-        _polish(state, q_movable, opts)
+        _polish(state, q_movable, opts, in_min)
         if (
             _cheap_check(state, n_locked, n_flat)
             or float(state.qualities("radius_ratio").min()) < in_min
@@ -409,6 +402,44 @@ def bad_tets(
         locked=int(locked.sum()),
         locked_two_faces=int(two.sum()),
     )
+
+
+def _cycle(
+    state: _State,
+    movable: BoolArray,
+    q_movable: BoolArray,
+    opts: ImproveOptions,
+    rng: np.random.Generator,
+    guarded: bool,
+) -> tuple[SmoothResult, int, int, int]:
+    """One cycle: smoothing, Delaunay flips, and the per-cycle sliver repair."""
+    smooth = smooth_odt(
+        state.points,
+        state.tets,
+        movable,
+        mode=opts.mode,
+        fallback=opts.fallback,
+        min_quality=opts.smooth_guard if opts.quality_phase else None,
+        rng=rng,
+    )
+    state.points = smooth.points
+    n_flips = state.flipped(
+        flip_to_delaunay(
+            state.points,
+            state.tets,
+            state.locked,
+            neighbors=state.neighbors,
+            guard_metric="radius_ratio" if guarded else None,
+        )
+    )
+    q_flips = optimized = 0
+    if opts.quality_phase:
+        q_flips, optimized = _repair(state, q_movable, opts, limit=opts.sliver_limit)
+    return smooth, n_flips, q_flips, optimized
+
+
+def _worst(state: _State) -> float:
+    return float(state.qualities("radius_ratio").min())
 
 
 def _repair(
@@ -482,57 +513,90 @@ DIHEDRAL_REPAIR = float(np.sin(np.radians(30.0)) / (2.0 * np.sqrt(2.0) / 3.0))
 DIHEDRAL_MEAN_COST = 0.002
 
 
-def _polish(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
-    """The final phase: fix the worst tets, then raise each star's total quality.
+def _polish(
+    state: _State, movable: BoolArray, opts: ImproveOptions, in_min: float
+) -> None:
+    """The final phase: fix the worst tets, their dihedral angles, then the mean.
 
-    The polish never lowers the minimum quality nor the minimum dihedral sine (its
-    floors are the current minima), so it runs last: optimising the worst tets'
-    stars after it would trade mean for a minimum that is already there.
+    Each stage is kept only if it lowers neither the worst tet of the chosen
+    quality nor the worst radius ratio below the input's, and costs the mean at
+    most its allowance (none for the polish rounds, ``DIHEDRAL_MEAN_COST`` for the
+    dihedral repair); otherwise it is undone.  The polish rounds never lower the
+    minimum quality nor the minimum dihedral sine (their floors are the current
+    minima), so they run last: optimising the worst tets' stars after them would
+    trade mean for a minimum that is already there.
     """
     flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    _repair(state, movable, opts, limit=None)
+
+    def stage(run: Callable[[], object], mean_cost: float) -> bool:
+        saved = _snapshot(state)
+        worst = float(state.qualities(opt_metric).min())
+        mean = float(state.qualities("radius_ratio").mean())
+        run()
+        rho = state.qualities("radius_ratio")
+        if (
+            float(state.qualities(opt_metric).min()) < worst - MIN_SLACK
+            or float(rho.min()) < in_min
+            or float(rho.mean()) < mean * (1.0 - mean_cost)
+        ):
+            _restore(state, saved)
+            return False
+        return True
+
+    stage(lambda: _repair(state, movable, opts, limit=None), np.inf)
     # slivers and needles are gone; small and large dihedral angles may remain
-    _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
+    stage(
+        lambda: _repair(
+            state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined"
+        ),
+        DIHEDRAL_MEAN_COST,
+    )
     for _ in range(opts.polish_rounds):
-        q = state.qualities(opt_metric)
-        star_min = np.full(len(state.points), np.inf)
-        np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
-        vs = np.flatnonzero(movable & (star_min < opts.polish_below))
-        res = smooth_mean_quality(
+        if not stage(lambda: _polish_round(state, movable, opts), 0.0):
+            break
+    # the mean flips guard the radius ratio, not the dihedral angles: repair the
+    # angles again where that is cheap (on meshes whose bad angles sit at a fixed
+    # boundary it would trade a lot of mean for angles it cannot fix)
+    stage(
+        lambda: _repair(
+            state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined"
+        ),
+        DIHEDRAL_MEAN_COST,
+    )
+
+
+def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
+    """Raise each star's total quality, then flip for the mean, under floors."""
+    flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
+    q = state.qualities(opt_metric)
+    star_min = np.full(len(state.points), np.inf)
+    np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
+    vs = np.flatnonzero(movable & (star_min < opts.polish_below))
+    floor = max(float(q.min()), opts.worst_floor)
+    res = smooth_mean_quality(
+        state.points,
+        state.tets,
+        vs,
+        metric=opt_metric,
+        floor=floor,
+        guard="dihedral",
+        guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),
+        slide=state.slide,
+    )
+    state.points = res.points
+    # flips that raise the mean (a min-objective flip can lower it: 2-3 flips
+    # add tets), never below the floors
+    state.flipped(
+        flip_to_quality(
             state.points,
             state.tets,
-            vs,
-            metric=opt_metric,
-            floor=max(float(q.min()), opts.worst_floor),
-            guard="dihedral",
-            guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),
-            slide=state.slide,
+            state.locked,
+            neighbors=state.neighbors,
+            metric=flip_metric,
+            objective="sum",
+            floor=floor,
         )
-        state.points = res.points
-        # flips that raise the mean (a min-objective flip can lower it: 2-3 flips
-        # add tets), never below the floors
-        state.flipped(
-            flip_to_quality(
-                state.points,
-                state.tets,
-                state.locked,
-                neighbors=state.neighbors,
-                metric=flip_metric,
-                objective="sum",
-                floor=max(float(q.min()), opts.worst_floor),
-            )
-        )
-    # the mean flips guard the radius ratio, not the dihedral angles: repair the
-    # angles again, unless that costs the mean more than DIHEDRAL_MEAN_COST (on
-    # meshes whose bad angles sit at a fixed boundary it would trade a lot of mean
-    # for angles it cannot fix)
-    saved = _snapshot(state)
-    mean_before = float(state.qualities("radius_ratio").mean())
-    _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
-    if float(state.qualities("radius_ratio").mean()) < mean_before * (
-        1 - DIHEDRAL_MEAN_COST
-    ):
-        _restore(state, saved)
+    )
 
 
 def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
