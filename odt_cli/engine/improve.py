@@ -38,8 +38,8 @@ import numpy as np
 import numpy.typing as npt
 
 from .boundary import slide_constraints
-from .invariants import violations, volume_floor
-from .kernels import METRIC_IDS, tet_qualities
+from .invariants import violations
+from .kernels import METRIC_IDS, inverted_and_flat, tet_qualities
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
@@ -601,11 +601,8 @@ def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> No
 
 def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
     """(inverted, flat) tets: negative volume, and volume under ``volume_floor``."""
-    tp = points[tets]
-    vol = np.linalg.det(tp[:, 1:] - tp[:, :1]) / 6.0
-    return int(np.count_nonzero(vol < 0)), int(
-        np.count_nonzero(vol <= volume_floor(tp))
-    )
+    inverted, flat = inverted_and_flat(points, tets)
+    return int(inverted), int(flat)
 
 
 def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:

@@ -271,3 +271,27 @@ def fill_stars(flat: np.ndarray, indptr: np.ndarray) -> np.ndarray:  # pragma: n
         out[fill[v]] = i // 4
         fill[v] += 1
     return out
+
+
+@numba.njit(cache=True, parallel=True)
+def inverted_and_flat(
+    points: np.ndarray, tets: np.ndarray
+) -> tuple[int, int]:  # pragma: no cover - compiled
+    """Clearly inverted tets (``6 V < -floor``), flat or inverted ones (``<= floor``).
+
+    ``floor = 6e-12 * longest edge**3``, as in :func:`invariants.volume_floor`; a
+    tet within round-off of zero volume counts as flat, not inverted.
+    """
+    m = tets.shape[0]
+    inverted = 0
+    flat = 0
+    for t in numba.prange(m):
+        p0, p1 = points[tets[t, 0]], points[tets[t, 1]]
+        p2, p3 = points[tets[t, 2]], points[tets[t, 3]]
+        vol6 = corner_volume6(p0, p1, p2, p3)
+        floor = 6e-12 * longest_edge2(p0, p1, p2, p3) ** 1.5
+        if vol6 < -floor:
+            inverted += 1
+        if vol6 <= floor:
+            flat += 1
+    return inverted, flat
