@@ -295,3 +295,27 @@ def inverted_and_flat(
         if vol6 <= floor:
             flat += 1
     return inverted, flat
+
+
+@numba.njit(cache=True)
+def greedy_colors(
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    tets: np.ndarray,
+    vertex_idx: np.ndarray,
+    n: int,
+) -> np.ndarray:  # pragma: no cover - compiled
+    colors = np.full(n, -1, dtype=np.int64)
+    mark = np.full(4096, -1, dtype=np.int64)
+    for v in vertex_idx:
+        for j in range(indptr[v], indptr[v + 1]):
+            t = indices[j]
+            for k in range(4):
+                c = colors[tets[t, k]]
+                if c >= 0 and c < 4096:
+                    mark[c] = v
+        c = 0
+        while c < 4096 and mark[c] == v:
+            c += 1
+        colors[v] = c
+    return colors

@@ -32,7 +32,7 @@ import numpy.typing as npt
 
 from .kernels import corner_radius_ratio, corner_volume6, longest_edge2, others_of
 from .quality import radius_ratios
-from .topology import TET_EDGES, TET_FACES, vertex_tets
+from .topology import TET_EDGES, TET_FACES, color_classes, vertex_tets
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -184,44 +184,6 @@ def check_moves(
     np.minimum.at(q_before, entries.vertex_pos, quality(before))
     np.minimum.at(q_after, entries.vertex_pos, np.where(ok, quality(after), -1.0))
     return MoveCheck(legal, q_before, q_after)
-
-
-@numba.njit(cache=True)
-def _greedy_colors(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    tets: np.ndarray,
-    vertex_idx: np.ndarray,
-    n: int,
-) -> np.ndarray:  # pragma: no cover - compiled
-    colors = np.full(n, -1, dtype=np.int64)
-    mark = np.full(4096, -1, dtype=np.int64)
-    for v in vertex_idx:
-        for j in range(indptr[v], indptr[v + 1]):
-            t = indices[j]
-            for k in range(4):
-                c = colors[tets[t, k]]
-                if c >= 0 and c < 4096:
-                    mark[c] = v
-        c = 0
-        while c < 4096 and mark[c] == v:
-            c += 1
-        colors[v] = c
-    return colors
-
-
-def color_classes(
-    tets: IndexArray, n_points: int, vertex_idx: IndexArray
-) -> list[IndexArray]:
-    """Split ``vertex_idx`` into classes of which no two members share a tet."""
-    indptr, indices = vertex_tets(tets, n_points)
-    colors = _greedy_colors(
-        indptr, indices, tets, vertex_idx.astype(np.int64), n_points
-    )
-    c = colors[vertex_idx]
-    order = np.argsort(c, kind="stable")
-    splits = np.flatnonzero(np.diff(c[order])) + 1
-    return [vertex_idx[o] for o in np.split(order, splits)]
 
 
 # Outcome codes of the compiled sweep, per vertex.

@@ -34,7 +34,7 @@ from .kernels import (
     others_of,
     rho_and_gradient,
 )
-from .topology import vertex_tets
+from .topology import color_classes, vertex_tets
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -411,128 +411,163 @@ def _mean_kernel(
 
 
 @numba.njit(cache=True)
+def _polish_vertex(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    v: int,
+    max_steps: int,
+    floor: float,
+    guard_floor: float,
+    slide_mode: np.ndarray,
+    slide_dir: np.ndarray,
+    link: np.ndarray,
+) -> bool:  # pragma: no cover - compiled
+    """One vertex of the polish: the radius-ratio case of ``_mean_kernel``, with
+    the analytic gradient of :func:`rho_and_gradient` (one pass per step instead of
+    three), the dihedral-sine guard evaluated only for a step that passes the rest.
+    ``link`` is scratch of at least the star's size."""
+    x = np.empty(3)
+    xt = np.empty(3)
+    g = np.empty(3)
+    gt = np.empty(3)
+    start, stop = indptr[v], indptr[v + 1]
+    n = stop - start
+    if n == 0:
+        return False
+    scale = 0.0
+    for j in range(n):
+        t = indices[start + j]
+        k = 0
+        while tets[t, k] != v:
+            k += 1
+        a, b, c = others_of(tets, t, k)
+        link[j, 0], link[j, 1], link[j, 2] = a, b, c
+        for w in (a, b, c):
+            scale += np.sqrt(
+                (points[w, 0] - points[v, 0]) ** 2
+                + (points[w, 1] - points[v, 1]) ** 2
+                + (points[w, 2] - points[v, 2]) ** 2
+            )
+    scale /= 3 * n
+    x[:] = points[v]
+    total = 0.0
+    worst = np.inf
+    worst_guard = np.inf
+    g[:] = 0.0
+    for j in range(n):
+        pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+        q = rho_and_gradient(x, pa, pb, pc, gt)
+        total += q
+        worst = min(worst, q)
+        g += gt
+        worst_guard = min(worst_guard, corner_min_sine(x, pa, pb, pc))
+    if worst <= 0.0:
+        return False
+    limit = min(worst, floor)
+    guard_limit = min(worst_guard, guard_floor)
+    step = 0.05 * scale
+    improved = False
+    for _ in range(max_steps):
+        g[0], g[1], g[2] = _project(slide_mode[v], slide_dir[v], g[0], g[1], g[2])
+        norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
+        if norm * scale < 1e-9:
+            break
+        trial = step
+        accepted = False
+        while trial > 1e-4 * scale:
+            for c in range(3):
+                xt[c] = x[c] + trial * g[c] / norm
+            new_total = 0.0
+            new_worst = np.inf
+            for j in range(n):
+                q = corner_radius_ratio(
+                    xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+                )
+                if (
+                    corner_volume6(
+                        xt,
+                        points[link[j, 0]],
+                        points[link[j, 1]],
+                        points[link[j, 2]],
+                    )
+                    <= 0.0
+                ):
+                    q = -1.0
+                new_total += q
+                new_worst = min(new_worst, q)
+            ok = new_total > total + 1e-12 and new_worst >= limit
+            if ok:
+                for j in range(n):
+                    sn = corner_min_sine(
+                        xt,
+                        points[link[j, 0]],
+                        points[link[j, 1]],
+                        points[link[j, 2]],
+                    )
+                    if sn < guard_limit:
+                        ok = False
+                        break
+            if ok:
+                x[:] = xt
+                accepted = True
+                break
+            trial *= 0.5
+        if not accepted:
+            break
+        improved = True
+        step = min(2.0 * trial, 0.2 * scale)
+        total = 0.0
+        g[:] = 0.0
+        for j in range(n):
+            total += rho_and_gradient(
+                x, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]], gt
+            )
+            g += gt
+    if improved:
+        points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
+    return improved
+
+
+@numba.njit(cache=True, parallel=True)
 def _polish_rho_kernel(
     points: np.ndarray,
     tets: np.ndarray,
     indptr: np.ndarray,
     indices: np.ndarray,
-    vertex_idx: np.ndarray,
+    class_ptr: np.ndarray,
+    class_idx: np.ndarray,
     max_steps: int,
     floor: float,
     guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
-    """``_mean_kernel`` for the radius ratio with the dihedral-sine guard, using the
-    analytic gradient of :func:`rho_and_gradient` (one pass per step instead of
-    three) and evaluating the guard only for a step that passes the rest."""
-    moved = 0
+    """Polish colour class after colour class; within a class no two vertices share
+    a tet, so they move in parallel without seeing each other."""
     max_star = 1
-    for v in vertex_idx:
+    for v in class_idx:
         max_star = max(max_star, indptr[v + 1] - indptr[v])
-    link = np.empty((max_star, 3), dtype=np.int64)
-    x = np.empty(3)
-    xt = np.empty(3)
-    g = np.empty(3)
-    gt = np.empty(3)
-    for v in vertex_idx:
-        start, stop = indptr[v], indptr[v + 1]
-        n = stop - start
-        if n == 0:
-            continue
-        scale = 0.0
-        for j in range(n):
-            t = indices[start + j]
-            k = 0
-            while tets[t, k] != v:
-                k += 1
-            a, b, c = others_of(tets, t, k)
-            link[j, 0], link[j, 1], link[j, 2] = a, b, c
-            for w in (a, b, c):
-                scale += np.sqrt(
-                    (points[w, 0] - points[v, 0]) ** 2
-                    + (points[w, 1] - points[v, 1]) ** 2
-                    + (points[w, 2] - points[v, 2]) ** 2
-                )
-        scale /= 3 * n
-        x[:] = points[v]
-        total = 0.0
-        worst = np.inf
-        worst_guard = np.inf
-        g[:] = 0.0
-        for j in range(n):
-            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-            q = rho_and_gradient(x, pa, pb, pc, gt)
-            total += q
-            worst = min(worst, q)
-            g += gt
-            worst_guard = min(worst_guard, corner_min_sine(x, pa, pb, pc))
-        if worst <= 0.0:
-            continue
-        limit = min(worst, floor)
-        guard_limit = min(worst_guard, guard_floor)
-        step = 0.05 * scale
-        improved = False
-        for _ in range(max_steps):
-            g[0], g[1], g[2] = _project(slide_mode[v], slide_dir[v], g[0], g[1], g[2])
-            norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
-            if norm * scale < 1e-9:
-                break
-            trial = step
-            accepted = False
-            while trial > 1e-4 * scale:
-                for c in range(3):
-                    xt[c] = x[c] + trial * g[c] / norm
-                new_total = 0.0
-                new_worst = np.inf
-                for j in range(n):
-                    q = corner_radius_ratio(
-                        xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-                    )
-                    if (
-                        corner_volume6(
-                            xt,
-                            points[link[j, 0]],
-                            points[link[j, 1]],
-                            points[link[j, 2]],
-                        )
-                        <= 0.0
-                    ):
-                        q = -1.0
-                    new_total += q
-                    new_worst = min(new_worst, q)
-                ok = new_total > total + 1e-12 and new_worst >= limit
-                if ok:
-                    for j in range(n):
-                        sn = corner_min_sine(
-                            xt,
-                            points[link[j, 0]],
-                            points[link[j, 1]],
-                            points[link[j, 2]],
-                        )
-                        if sn < guard_limit:
-                            ok = False
-                            break
-                if ok:
-                    x[:] = xt
-                    accepted = True
-                    break
-                trial *= 0.5
-            if not accepted:
-                break
-            improved = True
-            step = min(2.0 * trial, 0.2 * scale)
-            total = 0.0
-            g[:] = 0.0
-            for j in range(n):
-                total += rho_and_gradient(
-                    x, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]], gt
-                )
-                g += gt
-        if improved:
-            points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
-            moved += 1
-    return moved
+    moved = np.zeros(len(class_idx), dtype=np.bool_)
+    for c in range(len(class_ptr) - 1):
+        lo, hi = class_ptr[c], class_ptr[c + 1]
+        for i in numba.prange(lo, hi):
+            link = np.empty((max_star, 3), dtype=np.int64)
+            moved[i] = _polish_vertex(
+                points,
+                tets,
+                indptr,
+                indices,
+                class_idx[i],
+                max_steps,
+                floor,
+                guard_floor,
+                slide_mode,
+                slide_dir,
+                link,
+            )
+    return int(moved.sum())
 
 
 def smooth_mean_quality(
@@ -578,12 +613,19 @@ def smooth_mean_quality(
         return OptimizeResult(pts, 0)
     indptr, indices = vertex_tets(tets, len(pts))
     if metric == "radius_ratio" and guard == "dihedral":
+        tets64 = np.ascontiguousarray(tets, dtype=np.int64)
+        classes = color_classes(
+            tets64, len(pts), np.asarray(vertex_idx, dtype=np.int64)
+        )
+        class_ptr = np.zeros(len(classes) + 1, dtype=np.int64)
+        np.cumsum([len(c) for c in classes], out=class_ptr[1:])
         moved = _polish_rho_kernel(
             pts,
-            np.ascontiguousarray(tets, dtype=np.int64),
+            tets64,
             indptr,
             indices,
-            np.asarray(vertex_idx, dtype=np.int64),
+            class_ptr,
+            np.concatenate(classes).astype(np.int64),
             max_steps,
             floor,
             guard_floor,

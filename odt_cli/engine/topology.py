@@ -133,3 +133,17 @@ def locked_face_mask(
         keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points).reshape(-1, 4)
         locked |= np.isin(keys, constrained_keys)
     return locked
+
+
+def color_classes(
+    tets: IndexArray, n_points: int, vertex_idx: IndexArray
+) -> list[IndexArray]:
+    """Split ``vertex_idx`` into classes of which no two members share a tet."""
+    indptr, indices = vertex_tets(tets, n_points)
+    from .kernels import greedy_colors  # numba: engine only
+
+    colors = greedy_colors(indptr, indices, tets, vertex_idx.astype(np.int64), n_points)
+    c = colors[vertex_idx]
+    order = np.argsort(c, kind="stable")
+    splits = np.flatnonzero(np.diff(c[order])) + 1
+    return [vertex_idx[o] for o in np.split(order, splits)]
