@@ -508,9 +508,11 @@ def _repair(
 # Dihedral angles outside [30, 150] degrees have a sine below sin(30 deg); the final
 # phase repairs the tets whose min_sine (sine over the regular tet's) is below this.
 DIHEDRAL_REPAIR = float(np.sin(np.radians(30.0)) / (2.0 * np.sqrt(2.0) / 3.0))
-# The last dihedral repair is undone if it lowers the mean radius ratio by more
-# than this fraction.
-DIHEDRAL_MEAN_COST = 0.002
+# A dihedral repair is undone if it lowers the mean radius ratio by more than this
+# fraction, or the worst quality below DIHEDRAL_RHO_FLOOR (where it was higher).
+DIHEDRAL_MEAN_COST = 0.004
+DIHEDRAL_FIRST_COST = 0.01  # before the polish rounds, which win most of it back
+DIHEDRAL_RHO_FLOOR = 0.4
 
 
 def _polish(
@@ -519,23 +521,24 @@ def _polish(
     """The final phase: fix the worst tets, their dihedral angles, then the mean.
 
     Each stage is kept only if it lowers neither the worst tet of the chosen
-    quality nor the worst radius ratio below the input's, and costs the mean at
-    most its allowance (none for the polish rounds, ``DIHEDRAL_MEAN_COST`` for the
-    dihedral repair); otherwise it is undone.  The polish rounds never lower the
+    quality (the dihedral repairs may trade it down to ``DIHEDRAL_RHO_FLOOR``) nor
+    the worst radius ratio below the input's, and costs the mean at most its
+    allowance (none for the polish rounds, ``DIHEDRAL_MEAN_COST`` for the dihedral
+    repairs); otherwise it is undone.  The polish rounds never lower the
     minimum quality nor the minimum dihedral sine (their floors are the current
     minima), so they run last: optimising the worst tets' stars after them would
     trade mean for a minimum that is already there.
     """
     flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
 
-    def stage(run: Callable[[], object], mean_cost: float) -> bool:
+    def stage(run: Callable[[], object], mean_cost: float, floor: float = 1.0) -> bool:
         saved = _snapshot(state)
         worst = float(state.qualities(opt_metric).min())
         mean = float(state.qualities("radius_ratio").mean())
         run()
         rho = state.qualities("radius_ratio")
         if (
-            float(state.qualities(opt_metric).min()) < worst - MIN_SLACK
+            float(state.qualities(opt_metric).min()) < min(worst, floor) - MIN_SLACK
             or float(rho.min()) < in_min
             or float(rho.mean()) < mean * (1.0 - mean_cost)
         ):
@@ -544,25 +547,20 @@ def _polish(
         return True
 
     stage(lambda: _repair(state, movable, opts, limit=None), np.inf)
+
+    def dihedral_repair() -> None:
+        _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
+
     # slivers and needles are gone; small and large dihedral angles may remain
-    stage(
-        lambda: _repair(
-            state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined"
-        ),
-        DIHEDRAL_MEAN_COST,
-    )
+    # (the polish rounds win back most of what this costs the mean)
+    stage(dihedral_repair, DIHEDRAL_FIRST_COST, DIHEDRAL_RHO_FLOOR)
     for _ in range(opts.polish_rounds):
         if not stage(lambda: _polish_round(state, movable, opts), 0.0):
             break
     # the mean flips guard the radius ratio, not the dihedral angles: repair the
     # angles again where that is cheap (on meshes whose bad angles sit at a fixed
     # boundary it would trade a lot of mean for angles it cannot fix)
-    stage(
-        lambda: _repair(
-            state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined"
-        ),
-        DIHEDRAL_MEAN_COST,
-    )
+    stage(dihedral_repair, DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
 
 
 def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
