@@ -25,7 +25,9 @@ def timed(cmd: list[str], repeat: int) -> tuple[float, float]:
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(
+            cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
         times.append(time.perf_counter() - start)
     return min(times), statistics.median(times)
 
@@ -38,9 +40,15 @@ def main(argv: list[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     meshes = ns.meshes or [HERE / "meshes" / "cube.msh"]
     odt = [sys.executable, "-m", "odt_cli"]
-    rows = [("python -c pass", [sys.executable, "-c", "pass"]), ("odt --help", [*odt, "--help"])]
+    rows = [
+        ("python -c pass", [sys.executable, "-c", "pass"]),
+        ("odt --help", [*odt, "--help"]),
+    ]
     rows += [(f"odt stats {m.name}", [*odt, "stats", str(m)]) for m in meshes]
-    rows += [(f"odt stats {m.name} --json", [*odt, "stats", str(m), "--json"]) for m in meshes]
+    rows += [
+        (f"odt stats {m.name} --json", [*odt, "stats", str(m), "--json"])
+        for m in meshes
+    ]
     print(f"{'command':<40} {'best s':>8} {'median s':>9}")
     for label, cmd in rows:
         best, median = timed(cmd, ns.repeat)

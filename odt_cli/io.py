@@ -9,12 +9,19 @@ meshio has sharp edges, each handled here (verified on meshio 5.3.5):
   run with stdout captured and ``SystemExit`` turned into :class:`MeshReadError`;
 * it returns int32 or big-endian arrays depending on the reader; the engine casts.
 
+meshio is slow to import and parses most formats line by line, so the common ones
+(Gmsh 2.2 and 4.1, Medit ``.mesh``, ``.vtu``) are read by :mod:`odt_cli.fastio`,
+which gives exactly what meshio gives, and ``.msh`` and ``.vtu`` are written by it.
+meshio stays the fallback for every other format and for anything the fast path
+does not handle, malformed files included, so its error handling still speaks.
+
 Files are written atomically: to a temporary file beside the target, then renamed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io as _io
 import logging
 import os
@@ -28,10 +35,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from . import fastio
 from .engine.mesh import CellBlock, TetMesh
 from .errors import InvalidMeshError, MeshReadError, MeshWriteError
 
 logger = logging.getLogger(__name__)
+
+# Use odt_cli.fastio where it can; False: meshio for everything (as before).
+FAST_IO = True
 
 # suffix -> (meshio reader name, meshio writer name)
 FORMATS: dict[str, tuple[str, str]] = {
@@ -153,8 +164,6 @@ def _corrupt(path: Path, file_format: str, reason: str) -> MeshReadError:
 
 
 def _read_raw(path: Path, file_format: str) -> Any:
-    import meshio  # heavy; keep `odt --help` fast
-
     try:
         if path.is_dir():
             raise MeshReadError(f"{path}: is a directory, expected a mesh file")
@@ -168,6 +177,11 @@ def _read_raw(path: Path, file_format: str) -> Any:
         ) from None
     if not head:
         raise MeshReadError(f"{path}: the file is empty (0 bytes)")
+    raw = _read_fast(path, file_format)
+    if raw is not None:
+        return raw
+    import meshio  # heavy (0.2 s); only for what the fast path leaves to it
+
     sink = _io.StringIO()
     try:
         with _quiet(sink):
@@ -179,6 +193,22 @@ def _read_raw(path: Path, file_format: str) -> Any:
         ) from None
     except (Exception, MemoryError) as err:  # ReadError, ValueError, IndexError, ...
         raise _corrupt(path, file_format, _reason(err)) from None
+
+
+def _read_fast(path: Path, file_format: str) -> fastio.RawMesh | None:
+    """Read with :mod:`odt_cli.fastio`; ``None`` leaves the file to meshio.
+
+    The fast readers give up on anything they do not handle exactly as meshio
+    does, malformed data included; meshio then reads the file or says what is
+    wrong with it.
+    """
+    if not FAST_IO or file_format not in fastio.READERS:
+        return None
+    try:
+        return fastio.read(path, file_format)
+    except Exception as err:  # Unsupported, or any parse trouble: meshio decides
+        logger.debug("fast %s reader left %s to meshio: %r", file_format, path, err)
+        return None
 
 
 def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
@@ -296,26 +326,26 @@ def region_ids(
     return ids.reshape(-1).astype(np.int64)
 
 
-def to_meshio(
+@dataclasses.dataclass
+class _Output:
+    """The arrays a writer gets, laid out as for ``meshio.Mesh``."""
+
+    points: npt.NDArray[np.float64]
+    cells: list[tuple[str, npt.NDArray[Any]]]
+    cell_data: dict[str, list[npt.NDArray[Any]]]
+    point_data: dict[str, npt.NDArray[Any]]
+
+
+def _output(
     mesh: TetMesh,
-    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None = None,
-    *,
-    file_format: str | None = None,
-) -> Any:
-    """Return a ``meshio.Mesh`` of ``mesh``: tets first, then the carried cells.
-
-    ``extra_cell_data`` adds per-tet arrays (e.g. quality); carried cell blocks get
-    zeros for arrays they do not have.  For Gmsh output the regions become
-    ``gmsh:physical``/``gmsh:geometrical`` when the mesh has no such tags, and
-    other arrays are written as ElementData (as plain Python numbers: meshio 5.3.5
-    writes numpy 2 scalars by their repr) only when the tets are the only cells
-    (its reader cannot split ElementData over several cell blocks).
-    """
-    import meshio
-
+    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None,
+    file_format: str | None,
+) -> _Output:
+    """The cells and data to write; see :func:`to_meshio` for the rules."""
     tet_data = dict(mesh.cell_data)
     tet_data.update(extra_cell_data or {})
     gmsh = file_format == "gmsh22"
+    point_data = dict(mesh.point_data)
     if gmsh:
         tags = {k: v for k, v in tet_data.items() if k.startswith("gmsh:")}
         for key in ("gmsh:physical", "gmsh:geometrical"):
@@ -328,6 +358,10 @@ def to_meshio(
             )
             others = {}
         tet_data = {**tags, **{k: _plain(v) for k, v in others.items()}}
+        # NodeData too is written value by value (gmsh:dim_tags is not written)
+        point_data = {
+            k: v if k == "gmsh:dim_tags" else _plain(v) for k, v in point_data.items()
+        }
     cells = [("tetra", np.asarray(mesh.tets))]
     cells += [(block.cell_type, block.data) for block in mesh.extra_cells]
     names = list(tet_data)
@@ -355,11 +389,45 @@ def to_meshio(
                 else _zeros(ref, len(block.data))
             )
         cell_data[name] = blocks
+    # the checks meshio.Mesh makes, before any file exists (the fast writers
+    # trust the lengths)
+    for name, blocks in cell_data.items():
+        for (cell_type, data), values in zip(cells, blocks, strict=True):
+            if len(values) != len(data):
+                raise ValueError(
+                    f"Incompatible cell data {name!r}: {len(values)} values for "
+                    f"{len(data)} {cell_type} cells"
+                )
+    for name, values in point_data.items():
+        if len(values) != mesh.n_points:
+            raise ValueError(
+                f"point data {name!r} has {len(values)} values for "
+                f"{mesh.n_points} points"
+            )
+    return _Output(np.asarray(mesh.points), cells, cell_data, point_data)
+
+
+def to_meshio(
+    mesh: TetMesh,
+    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None = None,
+    *,
+    file_format: str | None = None,
+) -> Any:
+    """Return a ``meshio.Mesh`` of ``mesh``: tets first, then the carried cells.
+
+    ``extra_cell_data`` adds per-tet arrays (e.g. quality); carried cell blocks get
+    zeros for arrays they do not have.  For Gmsh output the regions become
+    ``gmsh:physical``/``gmsh:geometrical`` when the mesh has no such tags, and
+    other arrays are written as ElementData (as plain Python numbers: meshio 5.3.5
+    writes numpy 2 scalars by their repr, so point data goes the same way) only
+    when the tets are the only cells (its reader cannot split ElementData over
+    several cell blocks).
+    """
+    import meshio
+
+    out = _output(mesh, extra_cell_data, file_format)
     return meshio.Mesh(
-        np.asarray(mesh.points),
-        cells,
-        cell_data=cell_data,
-        point_data=dict(mesh.point_data),
+        out.points, out.cells, cell_data=out.cell_data, point_data=out.point_data
     )
 
 
@@ -435,12 +503,10 @@ def write_mesh(
         Unknown suffix, missing or unwritable folder, a writer failure, or a file
         that does not read back.
     """
-    import meshio
-
     p = Path(path)
     file_format = check_output(p)
     reader = FORMATS[_suffix(p)][0]
-    out = to_meshio(mesh, extra_cell_data, file_format=file_format)
+    out = _output(mesh, extra_cell_data, file_format)
     kwargs: dict[str, Any] = {}
     if file_format == "xdmf":
         kwargs["data_format"] = "XML"  # inline, so one file can be renamed atomically
@@ -457,8 +523,21 @@ def write_mesh(
         raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
     os.close(fd)
     try:
-        with _quiet():
-            meshio.write(tmp, out, file_format=file_format, **kwargs)
+        if not _write_fast(tmp, out, file_format):
+            import meshio  # heavy; only for formats the fast path does not write
+
+            with _quiet():
+                meshio.write(
+                    tmp,
+                    meshio.Mesh(
+                        out.points,
+                        out.cells,
+                        cell_data=out.cell_data,
+                        point_data=out.point_data,
+                    ),
+                    file_format=file_format,
+                    **kwargs,
+                )
         _check_written(Path(tmp), reader, mesh)
         os.chmod(tmp, mode)
         os.replace(tmp, p)
@@ -476,13 +555,32 @@ def write_mesh(
         raise
 
 
+def _write_fast(tmp: str, out: _Output, file_format: str) -> bool:
+    """Write with :mod:`odt_cli.fastio`; ``False`` if it leaves the mesh to meshio.
+
+    The fast writers check everything before writing a byte, so ``False`` means
+    nothing useful was written; meshio then writes (or refuses) as before.
+    """
+    writer = fastio.WRITERS.get(file_format) if FAST_IO else None
+    if writer is None:
+        return False
+    try:
+        writer(tmp, out.points, out.cells, out.cell_data, out.point_data)
+    except fastio.Unsupported as err:
+        logger.debug("fast %s writer left the mesh to meshio: %s", file_format, err)
+        return False
+    return True
+
+
 def _check_written(tmp: Path, reader: str, mesh: TetMesh) -> None:
     """Read a freshly written file back; refuse it unless every point and tet is in."""
-    import meshio
-
+    back = _read_fast(tmp, reader)
     try:
-        with _quiet():
-            back = meshio.read(tmp, file_format=reader)
+        if back is None:
+            import meshio
+
+            with _quiet():
+                back = meshio.read(tmp, file_format=reader)
     except (Exception, SystemExit) as err:
         detail = _reason(err) if isinstance(err, Exception) else "unreadable"
         raise MeshWriteError(

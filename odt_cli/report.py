@@ -10,12 +10,22 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .engine.quality import HISTOGRAM_EDGES, QualitySummary
+import numpy as np
+import numpy.typing as npt
+
+from .engine.quality import (
+    HISTOGRAM_EDGES,
+    QualitySummary,
+    dihedral_angles,
+    radius_ratios,
+)
 
 if TYPE_CHECKING:
     from rich.console import Console
 
 SCHEMA = 1
+
+FloatArray = npt.NDArray[np.float64]
 
 
 def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, Any]:
@@ -152,3 +162,233 @@ def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, An
         "bad": result.bad.as_dict() if result.bad is not None else None,
         "cycles": [record.as_dict() for record in result.history],
     }
+
+
+# ------------------------------------------------------------------ pipelines
+# Bins of the --plot histograms: radius ratio in [0, 1], dihedral angles in degrees.
+PLOT_RHO_EDGES = np.linspace(0.0, 1.0, 51)
+PLOT_DIHEDRAL_EDGES_DEG = np.linspace(0.0, 180.0, 91)
+
+# Columns of the --csv tables.
+IMPROVE_CSV_FIELDS = (
+    "file",
+    "output",
+    "mesh",
+    "cycles",
+    "tets",
+    "min_rho",
+    "mean_rho",
+    "threshold",
+    "below",
+    "min_dihedral_deg",
+    "max_dihedral_deg",
+    "seconds",
+    "error",
+)
+STATS_CSV_FIELDS = (
+    "file",
+    "points",
+    "tets",
+    "inverted",
+    "min_rho",
+    "mean_rho",
+    "max_rho",
+    "threshold",
+    "below",
+    "min_dihedral_deg",
+    "max_dihedral_deg",
+    "error",
+)
+
+
+def quality_histograms(tet_points: FloatArray) -> dict[str, list[int]]:
+    """Counts of radius ratios and of all six dihedral angles, on the plot bins.
+
+    Parameters
+    ----------
+    tet_points : (m, 4, 3) float64
+
+    Returns
+    -------
+    dict
+        ``{"rho": counts over PLOT_RHO_EDGES, "dihedral_deg": counts over
+        PLOT_DIHEDRAL_EDGES_DEG}``, as plain lists (they travel between processes
+        and into JSON).
+    """
+    rho = np.clip(radius_ratios(tet_points), 0.0, 1.0)
+    dih = np.degrees(dihedral_angles(tet_points)).reshape(-1)
+    return {
+        "rho": np.histogram(rho, bins=PLOT_RHO_EDGES)[0].tolist(),
+        "dihedral_deg": np.histogram(dih, bins=PLOT_DIHEDRAL_EDGES_DEG)[0].tolist(),
+    }
+
+
+def add_histograms(
+    total: dict[str, list[int]] | None, more: dict[str, list[int]]
+) -> dict[str, list[int]]:
+    """Return the bin-wise sum of two :func:`quality_histograms` results."""
+    if total is None:
+        return {k: list(v) for k, v in more.items()}
+    return {k: [a + b for a, b in zip(total[k], more[k], strict=True)] for k in total}
+
+
+def histogram_png(
+    before: Mapping[str, Sequence[int]],
+    after: Mapping[str, Sequence[int]] | None,
+    title: str,
+) -> bytes:
+    """Draw the rho and dihedral histograms, before and after, as PNG bytes.
+
+    Uses matplotlib's Agg backend (no display needed); import errors propagate
+    so the caller can point to ``pip install "odt[plot]"``.
+    """
+    import io
+
+    # Figure() needs no pyplot and no display: the Agg canvas is implied
+    from matplotlib.figure import Figure  # noqa: TID251 - the one module that may
+
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    ax_rho, ax_dih = fig.subplots(1, 2)
+    series = [("before", before, "#999999")]
+    if after is not None:
+        series.append(("after", after, "#1f77b4"))
+    for label, hist, color in series:
+        for ax, key, edges in (
+            (ax_rho, "rho", PLOT_RHO_EDGES),
+            (ax_dih, "dihedral_deg", PLOT_DIHEDRAL_EDGES_DEG),
+        ):
+            counts = np.asarray(hist[key], dtype=float)
+            ax.stairs(
+                counts,
+                edges,
+                label=label,
+                color=color,
+                fill=label == "before",
+                alpha=0.5 if label == "before" else 1.0,
+                linewidth=1.5,
+            )
+    ax_rho.set_xlabel("radius ratio 3 r_in / R_circ (1 = regular)")
+    ax_rho.set_ylabel("tets")
+    ax_rho.set_yscale("symlog", linthresh=10)
+    ax_dih.set_xlabel("dihedral angle (degrees; 70.5 = regular)")
+    ax_dih.set_ylabel("angles")
+    ax_dih.set_yscale("symlog", linthresh=10)
+    ax_dih.axvline(np.degrees(np.arccos(1 / 3)), color="k", linewidth=0.5)
+    ax_rho.legend(loc="upper left")
+    fig.suptitle(title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def improve_csv_rows(report: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The two Table-1 rows (initial, after N cycles) of an improve report."""
+    rows = []
+    cycles = len(report["cycles"])
+    for label, key in (("initial", "input"), (f"after {cycles} cycles", "output")):
+        s = report[key]
+        rows.append(
+            {
+                "file": report["input"].get("file", ""),
+                "output": report["output"].get("file", ""),
+                "mesh": label,
+                "cycles": 0 if key == "input" else cycles,
+                "tets": s["tets"],
+                "min_rho": s["radius_ratio"]["min"],
+                "mean_rho": s["radius_ratio"]["mean"],
+                "threshold": s["below"]["threshold"],
+                "below": s["below"]["count"],
+                "min_dihedral_deg": s["dihedral_deg"]["min"],
+                "max_dihedral_deg": s["dihedral_deg"]["max"],
+                "seconds": report["seconds"] if key == "output" else "",
+                "error": "",
+            }
+        )
+    return rows
+
+
+def stats_csv_row(stats: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``odt stats --csv`` row of one ``stats_dict``."""
+    return {
+        "file": stats.get("file", ""),
+        "points": stats["points"],
+        "tets": stats["tets"],
+        "inverted": stats["inverted"],
+        "min_rho": stats["radius_ratio"]["min"],
+        "mean_rho": stats["radius_ratio"]["mean"],
+        "max_rho": stats["radius_ratio"]["max"],
+        "threshold": stats["below"]["threshold"],
+        "below": stats["below"]["count"],
+        "min_dihedral_deg": stats["dihedral_deg"]["min"],
+        "max_dihedral_deg": stats["dihedral_deg"]["max"],
+        "error": "",
+    }
+
+
+def csv_text(fields: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> str:
+    """Rows as CSV text with a header; missing fields are empty."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _csv_value(row.get(k, "")) for k in fields})
+    return buf.getvalue()
+
+
+def _csv_value(value: Any) -> Any:
+    return repr(value) if isinstance(value, float) else value
+
+
+def generate_dict(
+    surface: Mapping[str, Any],
+    summary: QualitySummary,
+    input_file: str,
+    output_file: str,
+    *,
+    edge_length: float,
+    seconds: float,
+) -> dict[str, Any]:
+    """Return the ``odt generate --json`` object of one surface."""
+    return {
+        "schema": SCHEMA,
+        "surface": {"file": input_file, **surface},
+        "output": stats_dict(summary, output_file),
+        "edge_length": edge_length,
+        "seconds": seconds,
+    }
+
+
+def render_batch(rows: Sequence[Mapping[str, Any]], console: Console) -> None:
+    """Print the end-of-batch table: one row per input, failures included.
+
+    Each row maps ``file``, ``error`` and, for a success, ``tets``, ``min_in``,
+    ``min_out``, ``mean_in``, ``mean_out`` and ``seconds`` (strings; ``*_in``
+    absent when there is no "before").
+    """
+    from rich.table import Table
+
+    failed = sum(1 for row in rows if row.get("error"))
+    title = f"{len(rows)} inputs, {len(rows) - failed} written"
+    if failed:
+        title += f", {failed} failed (errors above)"
+    table = Table(title=title)
+    table.add_column("file", overflow="fold")
+    for col in ("tets", "min rho", "mean rho", "seconds"):
+        table.add_column(col, justify="right", no_wrap=True)
+    table.add_column("status", no_wrap=True)
+    for row in rows:
+        cells = []
+        for key in ("min", "mean"):
+            out = row.get(f"{key}_out", "")
+            cells.append(f"{row[key + '_in']} -> {out}" if f"{key}_in" in row else out)
+        table.add_row(
+            _esc(Path(row["file"]).name),
+            row.get("tets", ""),
+            *cells,
+            row.get("seconds", ""),
+            "[red]failed[/red]" if row.get("error") else "[green]ok[/green]",
+        )
+    console.print(table)

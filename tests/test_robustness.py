@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+import odt_cli.fastio
 from odt_cli import cli
 from odt_cli.engine.improve import ImproveOptions, improve
 from odt_cli.engine.mesh import TetMesh
@@ -262,7 +263,9 @@ def test_writer_failure_leaves_existing_output(good_input, tmp_path, monkeypatch
         Path(filename).write_bytes(b"$MeshFormat\n2.2 0 8\n")  # a partial file
         raise OSError(28, "No space left on device")
 
+    # whichever writer runs (the fast one, or meshio's fallback) fails halfway
     monkeypatch.setattr(meshio, "write", half_then_fail)
+    monkeypatch.setitem(odt_cli.fastio.WRITERS, "gmsh22", half_then_fail)
     result = invoke("improve", "--cycles", "1", str(good_input), str(out))
     assert result.exit_code == 2
     assert_one_error_line(result.stderr, "No space left on device")
@@ -281,6 +284,7 @@ def test_interrupt_while_writing_leaves_existing_output(
         raise KeyboardInterrupt
 
     monkeypatch.setattr(meshio, "write", half_then_interrupt)
+    monkeypatch.setitem(odt_cli.fastio.WRITERS, "vtu", half_then_interrupt)
     monkeypatch.setattr(
         sys,
         "argv",
