@@ -35,6 +35,7 @@ RUNS: dict[str, list[str]] = {
     "paper-reject": ["--no-quality-phase", "--fallback", "reject"],
     "paper": ["--no-quality-phase"],
     "odt": [],
+    "odt-slide": ["--boundary", "slide"],
 }
 
 
@@ -93,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("meshes", nargs="*", type=Path)
     parser.add_argument("--peers", default="gmsh,mmg", help="comma list, '' for none")
-    parser.add_argument("--runs", default=",".join(RUNS), help="comma list of odt runs")
+    parser.add_argument(
+        "--runs", default="paper-reject,paper,odt", help=f"comma list of {sorted(RUNS)}"
+    )
     parser.add_argument("--markdown", type=Path, help="also write the table here")
     parser.add_argument("--json", type=Path, help="write all rows as JSON here")
     ns = parser.parse_args(argv)
