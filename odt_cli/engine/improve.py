@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -197,12 +197,7 @@ class BadTets:
 
     def as_dict(self) -> dict[str, object]:
         """Return the ``bad`` object of the ``--json`` report."""
-        return {
-            "threshold": self.threshold,
-            "count": self.count,
-            "locked": self.locked,
-            "locked_two_faces": self.locked_two_faces,
-        }
+        return asdict(self)
 
 
 @dataclass(frozen=True)

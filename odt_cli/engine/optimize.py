@@ -86,6 +86,32 @@ def _project(
 
 
 @numba.njit(cache=True, inline="always")
+def _star_scale(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indices: np.ndarray,
+    start: int,
+    stop: int,
+    v: int,
+) -> float:  # pragma: no cover - compiled
+    """Length scale of a star: the mean distance from ``v`` to the other corners."""
+    total = 0.0
+    count = 0
+    for j in range(start, stop):
+        t = indices[j]
+        for k in range(4):
+            w = tets[t, k]
+            if w != v:
+                total += np.sqrt(
+                    (points[w, 0] - points[v, 0]) ** 2
+                    + (points[w, 1] - points[v, 1]) ** 2
+                    + (points[w, 2] - points[v, 2]) ** 2
+                )
+                count += 1
+    return total / count
+
+
+@numba.njit(cache=True, inline="always")
 def _tet_quality_at(
     points: np.ndarray, tets: np.ndarray, t: int, v: int, x: np.ndarray, metric: int
 ) -> float:  # pragma: no cover - compiled
@@ -144,21 +170,7 @@ def _optimize_kernel(
         if stop == start:
             continue
         x[:] = points[v]
-        # length scale: mean distance to the star's other corners
-        scale = 0.0
-        count = 0
-        for j in range(start, stop):
-            t = indices[j]
-            for k in range(4):
-                w = tets[t, k]
-                if w != v:
-                    scale += np.sqrt(
-                        (points[w, 0] - x[0]) ** 2
-                        + (points[w, 1] - x[1]) ** 2
-                        + (points[w, 2] - x[2]) ** 2
-                    )
-                    count += 1
-        scale /= count
+        scale = _star_scale(points, tets, indices, start, stop, v)
         fd = 1e-6 * scale
         step = 0.05 * scale
         q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
@@ -351,20 +363,7 @@ def _mean_kernel(
         if stop == start:
             continue
         x[:] = points[v]
-        scale = 0.0
-        count = 0
-        for j in range(start, stop):
-            t = indices[j]
-            for k in range(4):
-                w = tets[t, k]
-                if w != v:
-                    scale += np.sqrt(
-                        (points[w, 0] - x[0]) ** 2
-                        + (points[w, 1] - x[1]) ** 2
-                        + (points[w, 2] - x[2]) ** 2
-                    )
-                    count += 1
-        scale /= count
+        scale = _star_scale(points, tets, indices, start, stop, v)
         fd = 1e-6 * scale
         s0, w0, g0 = _star_sum(
             points, tets, indices, start, stop, v, x, metric, guard, True
