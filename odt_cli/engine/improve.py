@@ -78,8 +78,9 @@ class ImproveOptions:
         What to do where formula (5) is illegal.
     quality_phase : bool
         Run the sliver-removal phase (beyond the paper).
-    quality : {"radius-ratio", "dihedral", "mean-ratio"}
-        What the quality phase maximises.
+    quality : {"radius-ratio", "dihedral", "mean-ratio", "combined"}
+        What the quality phase maximises ("combined": the worse of the radius
+        ratio and the dihedral sine).
     sliver_limit : float
         In every cycle, tets below this quality are repaired (quality flips and
         optimisation of their vertices).
@@ -87,6 +88,8 @@ class ImproveOptions:
         The final phase optimises the vertices of tets whose quality is below
         ``max(worst_floor, this quantile)``.
     worst_floor : float
+        Also the polish's floor: it never makes a tet worse than this (or than
+        the tet's star already was).
     polish_rounds : int
         Rounds of the final polish.
     polish_below : float
@@ -97,10 +100,17 @@ class ImproveOptions:
         Seeds the chaos search.
     check_every_cycle : bool
         Run the full invariant check after every cycle, not only at the end.
+    delaunay_guard : bool
+        Veto Delaunay flips that lower the local minimum quality from the first
+        cycle on (otherwise switched on only for a cycle whose slivers the repair
+        could not remove; never used by the paper's method alone).
     boundary : {"fixed", "slide"}
         ``"slide"`` lets the quality phase move boundary vertices within flat
         facets and along straight feature edges (see :mod:`boundary`); the
         geometry and the boundary faces stay the same.
+    smooth_guard : float, optional
+        Refuse ODT moves that leave a star's minimum radius ratio below both its
+        old value and this (``None``: every legal move, as the paper does).
     """
 
     cycles: int = 10
