@@ -104,14 +104,14 @@ def corner_min_sine(
     for i in range(4):
         for j in range(i + 1, 4):
             # edge e = the two vertices other than i and j, shared by faces i and j
-            a, b = -1, -1
+            ea, eb = -1, -1
             for k in range(4):
                 if k != i and k != j:
-                    if a < 0:
-                        a = k
+                    if ea < 0:
+                        ea = k
                     else:
-                        b = k
-            pa, pb = pts[a], pts[b]
+                        eb = k
+            pa, pb = pts[ea], pts[eb]
             le = np.sqrt(
                 (pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2
             )

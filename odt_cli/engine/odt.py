@@ -148,7 +148,7 @@ def container_mask(
     hi = np.full((p, 3), -np.inf)
     np.minimum.at(lo, entries.vertex_pos, corners.min(axis=1))
     np.maximum.at(hi, entries.vertex_pos, corners.max(axis=1))
-    return ((targets >= lo) & (targets <= hi)).all(axis=1)
+    return np.asarray(((targets >= lo) & (targets <= hi)).all(axis=1), dtype=bool)
 
 
 @dataclass(frozen=True)
