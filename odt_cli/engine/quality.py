@@ -156,16 +156,10 @@ def odt_energies(tet_points: FloatArray) -> FloatArray:
     return np.abs(signed_volumes(tet_points)) * l2 / 20.0
 
 
-def combined_qualities(tet_points: FloatArray) -> FloatArray:
-    """Return ``min(radius ratio, min_sine)``: low for slivers, needles and wedges."""
-    return np.minimum(radius_ratios(tet_points), min_sines(tet_points))
-
-
 METRICS: dict[str, Callable[[FloatArray], FloatArray]] = {
     "radius_ratio": radius_ratios,
     "mean_ratio": mean_ratios,
     "min_sine": min_sines,
-    "combined": combined_qualities,
 }
 
 

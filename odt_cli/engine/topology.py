@@ -61,7 +61,7 @@ def tet_neighbors(tets: IndexArray, n_points: int) -> IndexArray:
     neighbors : (m, 4) int64
         ``neighbors[t, k]`` shares the face of ``t`` that omits local vertex ``k``.
         A face used by more than two tets (non-manifold input) pairs only two of
-        them; :func:`face_use_counts` detects that case.
+        them; ``TetMesh.from_arrays`` refuses such meshes.
     """
     m = len(tets)
     keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points)
@@ -74,13 +74,6 @@ def tet_neighbors(tets: IndexArray, n_points: int) -> IndexArray:
     neighbors[a] = b // 4
     neighbors[b] = a // 4
     return neighbors.reshape(m, 4)
-
-
-def face_use_counts(tets: IndexArray, n_points: int) -> npt.NDArray[np.int64]:
-    """Return how many tets use each distinct face (2 inside, 1 on the boundary)."""
-    keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points)
-    _, counts = np.unique(keys, return_counts=True)
-    return counts
 
 
 def boundary_faces(tets: IndexArray, neighbors: IndexArray) -> IndexArray:
