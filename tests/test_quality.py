@@ -133,3 +133,30 @@ def test_dihedral_angles_match_normals():
         for e, (i, j) in enumerate(pairs):
             expect = np.pi - np.arccos(np.clip(normals[i] @ normals[j], -1, 1))
             assert np.isclose(ang[t, e], expect, atol=1e-7)
+
+
+@settings(derandomize=True, deadline=None, max_examples=40)
+@given(tets=tets_strategy)
+def test_compiled_measures_match_numpy(tets):
+    # the compiled one-pass kernel that `summarize` uses in the engine against the
+    # numpy reference measures, on random tets of both orientations (some flat)
+    from odt_cli.engine.kernels import tet_measures
+
+    # plus a collapsed tet and tets with a repeated corner (volume exactly 0)
+    tp = np.concatenate([tets, np.zeros((1, 4, 3)), tets[:, [0, 1, 2, 0]]])
+    points = tp.reshape(-1, 3)
+    idx = np.arange(len(points)).reshape(-1, 4)
+    got = tet_measures(points, idx)
+    dih = dihedral_angles(tp)
+    ref = np.column_stack(
+        [
+            6.0 * signed_volumes(tp),
+            radius_ratios(tp),
+            dih.min(axis=1),
+            dih.max(axis=1),
+            mean_ratios(tp),
+            odt_energies(tp),
+        ]
+    )
+    scale = np.abs(ref).max(axis=0) + 1e-300
+    assert np.all(np.abs(got - ref) <= 1e-9 * scale + 1e-12)

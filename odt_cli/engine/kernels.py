@@ -319,3 +319,83 @@ def greedy_colors(
             c += 1
         colors[v] = c
     return colors
+
+
+# Columns of :func:`tet_measures`.
+MEASURE_COLUMNS = (
+    "volume6",
+    "radius_ratio",
+    "dihedral_min",
+    "dihedral_max",
+    "mean_ratio",
+    "odt_energy",
+)
+
+
+@numba.njit(cache=True, parallel=True)
+def tet_measures(
+    points: np.ndarray, tets: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Every figure ``odt stats`` needs of each tet, in one pass (``MEASURE_COLUMNS``).
+
+    Six times the signed volume; the unsigned radius ratio (as
+    :func:`quality.radius_ratios`); the smallest and largest dihedral angle in
+    radians (``pi`` less the angle between outward face normals, by ``arctan2``
+    as :func:`quality.dihedral_angles`); the unsigned mean ratio; the tet's share
+    ``|V| sum(l^2) / 20`` of the ODT energy.
+    """
+    m = tets.shape[0]
+    out = np.empty((m, 6))
+    for t in numba.prange(m):
+        p = (
+            points[tets[t, 0]],
+            points[tets[t, 1]],
+            points[tets[t, 2]],
+            points[tets[t, 3]],
+        )
+        vol6 = corner_volume6(p[0], p[1], p[2], p[3])
+        nrm = np.empty((4, 3))
+        for k in range(4):
+            # face k omits vertex k, ordered as topology.TET_FACES (outward normals)
+            if k == 0:
+                a, b, c = p[1], p[2], p[3]
+            elif k == 1:
+                a, b, c = p[0], p[3], p[2]
+            elif k == 2:
+                a, b, c = p[0], p[1], p[3]
+            else:
+                a, b, c = p[0], p[2], p[1]
+            ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+            wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+            nrm[k, 0] = uy * wz - uz * wy
+            nrm[k, 1] = uz * wx - ux * wz
+            nrm[k, 2] = ux * wy - uy * wx
+        lo, hi = np.inf, -np.inf
+        for i in range(4):
+            for j in range(i + 1, 4):
+                cx = nrm[i, 1] * nrm[j, 2] - nrm[i, 2] * nrm[j, 1]
+                cy = nrm[i, 2] * nrm[j, 0] - nrm[i, 0] * nrm[j, 2]
+                cz = nrm[i, 0] * nrm[j, 1] - nrm[i, 1] * nrm[j, 0]
+                dot = (
+                    nrm[i, 0] * nrm[j, 0]
+                    + nrm[i, 1] * nrm[j, 1]
+                    + nrm[i, 2] * nrm[j, 2]
+                )
+                ang = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), -dot)
+                lo = min(lo, ang)
+                hi = max(hi, ang)
+        l2 = 0.0
+        for i in range(4):
+            for j in range(i + 1, 4):
+                l2 += (
+                    (p[i][0] - p[j][0]) ** 2
+                    + (p[i][1] - p[j][1]) ** 2
+                    + (p[i][2] - p[j][2]) ** 2
+                )
+        out[t, 0] = vol6
+        out[t, 1] = max(corner_radius_ratio(p[0], p[1], p[2], p[3]), 0.0)
+        out[t, 2] = lo
+        out[t, 3] = hi
+        out[t, 4] = abs(corner_mean_ratio(p[0], p[1], p[2], p[3]))
+        out[t, 5] = abs(vol6) / 6.0 * l2 / 20.0
+    return out

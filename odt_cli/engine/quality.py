@@ -9,6 +9,7 @@ its mirror image; ``signed_volumes`` is the only one that sees the vertex order.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
@@ -196,6 +197,38 @@ class QualitySummary:
 
 HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 
+# Above this many tets ``summarize`` uses the compiled kernel even when numba is
+# not loaded yet: loading it costs ~0.5 s, the numpy measures ~4 us and ~300 bytes
+# of temporaries per tet.
+COMPILED_ABOVE = 1_000_000
+
+
+def tet_measure_columns(points: FloatArray, tets: npt.NDArray[np.int64]) -> FloatArray:
+    """(m, 6) per-tet figures in the columns of ``kernels.MEASURE_COLUMNS``.
+
+    Six times the signed volume, radius ratio, smallest and largest dihedral
+    angle (radians), mean ratio, share of the ODT energy.
+    """
+    if "numba" in sys.modules or len(tets) > COMPILED_ABOVE:
+        from .kernels import tet_measures
+
+        return tet_measures(  # type: ignore[no-any-return]
+            np.ascontiguousarray(points, dtype=np.float64),
+            np.ascontiguousarray(tets, dtype=np.int64),
+        )
+    tp = points[tets]
+    dih = dihedral_angles(tp)
+    return np.column_stack(
+        [
+            6.0 * signed_volumes(tp),
+            radius_ratios(tp),
+            dih.min(axis=1),
+            dih.max(axis=1),
+            mean_ratios(tp),
+            odt_energies(tp),
+        ]
+    )
+
 
 def summarize_arrays(
     points: FloatArray,
@@ -209,30 +242,33 @@ def summarize_arrays(
     embedded_faces: int = 0,
     free_vertices: int = 0,
 ) -> QualitySummary:
-    """Measure every figure of a mesh given as arrays (see :class:`QualitySummary`)."""
-    tp = points[tets]
-    vol = signed_volumes(tp)
-    rho = radius_ratios(tp)
-    dih = dihedral_angles(tp)
-    mr = mean_ratios(tp)
+    """Measure every figure of a mesh given as arrays (see :class:`QualitySummary`).
+
+    One compiled pass (:func:`kernels.tet_measures`) when the engine is loaded
+    (or the mesh is large); the numpy measures of this module otherwise, which
+    are also the reference the kernel is tested against.
+    """
+    meas = tet_measure_columns(points, tets)
+    vol6, rho = meas[:, 0], meas[:, 1]
+    dih_min, dih_max, mr = meas[:, 2], meas[:, 3], meas[:, 4]
     hist, _ = np.histogram(rho, bins=HISTOGRAM_EDGES)
     return QualitySummary(
         points=len(points),
         tets=len(tets),
         boundary_faces=boundary_faces,
-        volume=float(np.abs(vol).sum()),
+        volume=float(np.abs(vol6).sum() / 6.0),
         inverted=inverted,
-        zero_volume=int(np.count_nonzero(vol == 0)),
+        zero_volume=int(np.count_nonzero(vol6 == 0)),
         radius_ratio_min=float(rho.min()),
         radius_ratio_mean=float(rho.mean()),
         radius_ratio_max=float(rho.max()),
         threshold=threshold,
         below=int(np.count_nonzero(rho < threshold)),
-        dihedral_min_deg=float(np.degrees(dih.min())),
-        dihedral_max_deg=float(np.degrees(dih.max())),
+        dihedral_min_deg=float(np.degrees(dih_min.min())),
+        dihedral_max_deg=float(np.degrees(dih_max.max())),
         mean_ratio_min=float(mr.min()),
         mean_ratio_mean=float(mr.mean()),
-        odt_energy=float(odt_energies(tp).sum()),
+        odt_energy=float(meas[:, 5].sum()),
         regions=regions,
         interface_faces=interface_faces,
         embedded_faces=embedded_faces,
