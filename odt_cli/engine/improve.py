@@ -43,7 +43,7 @@ from .kernels import METRIC_IDS, inverted_and_flat, tet_qualities
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
-from .quality import QualitySummary, radius_ratios, summarize
+from .quality import QualitySummary, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
 
 logger = logging.getLogger(__name__)
@@ -362,8 +362,8 @@ def improve(
         ):
             _restore(state, best)
     final = _to_mesh(mesh, state)
-    final_rho = radius_ratios(final.points[final.tets])
-    if float(final_rho.min()) < in_min:
+    rho_ids = METRIC_IDS["radius_ratio"]
+    if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
         if opts.quality_phase:
             # never return a mesh whose worst tet is worse than the input's
             _restore(state, best)
@@ -397,7 +397,7 @@ def bad_tets(
     mesh: TetMesh, fixed_mask: BoolArray, threshold: float = BAD_RHO
 ) -> BadTets:
     """Count the tets below ``threshold`` and those of them that are locked."""
-    rho = radius_ratios(mesh.points[mesh.tets])
+    rho = np.abs(tet_qualities(mesh.points, mesh.tets, METRIC_IDS["radius_ratio"]))
     bad = rho < threshold
     locked = bad & fixed_mask[mesh.tets].all(axis=1)
     two = locked & (mesh.locked_faces.sum(axis=1) >= 2)

@@ -10,9 +10,11 @@ when the star's outer faces stay put.  Everything is vectorised over the stars o
 batch of vertices with ``np.bincount`` scatter-adds.
 
 Moves are applied in a sweep by default: a compiled loop visits the free vertices
-one after the other and moves each at once (Gauss-Seidel, the paper's "point by
-point"), so each vertex's legality check sees the current positions of its
-neighbours and is exact.  ``mode="jacobi"`` computes every target from the old
+and moves each at once (Gauss-Seidel, the paper's "point by point"), so each
+vertex's legality check sees the current positions of its neighbours and is
+exact.  The sweep goes colour class by colour class (no two vertices of a class
+share a tet) and moves a class in parallel, which gives the same result as one
+vertex after the other in that order.  ``mode="jacobi"`` computes every target from the old
 positions with vectorised scatter-adds, moves all legal ones together and then
 undoes moves until no tet is inverted (neighbours moved together can invert a tet
 that each alone would not).  Vertices where formula (5) is illegal go to the
@@ -32,7 +34,13 @@ import numpy.typing as npt
 
 from .kernels import corner_radius_ratio, corner_volume6, longest_edge2, others_of
 from .quality import radius_ratios
-from .topology import TET_EDGES, TET_FACES, color_classes, vertex_tets
+from .topology import (
+    TET_EDGES,
+    TET_FACES,
+    color_class_arrays,
+    color_classes,
+    vertex_tets,
+)
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -191,97 +199,113 @@ _MOVED, _ILLEGAL, _GUARDED, _STAYED = 0, 1, 2, 3
 
 
 @numba.njit(cache=True)
+def _sweep_vertex(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    v: int,
+    use_guard: bool,
+    guard: float,
+    link: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Formula (5) for one vertex, the container test, volumes, optional guard.
+
+    Moves ``points[v]`` in place when legal; returns the outcome code.  ``link``
+    is scratch of at least the star's size.
+    """
+    start, stop = indptr[v], indptr[v + 1]
+    n = stop - start
+    vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
+    omega = 0.0
+    gx = gy = gz = 0.0
+    lo0 = lo1 = lo2 = np.inf
+    hi0 = hi1 = hi2 = -np.inf
+    for j in range(n):
+        t = indices[start + j]
+        k = 0
+        while tets[t, k] != v:
+            k += 1
+        a, b, c = others_of(tets, t, k)
+        link[j, 0], link[j, 1], link[j, 2] = a, b, c
+        ax, ay, az = points[a, 0] - vx, points[a, 1] - vy, points[a, 2] - vz
+        bx, by, bz = points[b, 0] - vx, points[b, 1] - vy, points[b, 2] - vz
+        cx, cy, cz = points[c, 0] - vx, points[c, 1] - vy, points[c, 2] - vz
+        omega += (
+            ax * (by * cz - bz * cy)
+            - ay * (bx * cz - bz * cx)
+            + az * (bx * cy - by * cx)
+        ) / 6.0
+        # grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
+        ux, uy, uz = bx - ax, by - ay, bz - az
+        wx, wy, wz = cx - ax, cy - ay, cz - az
+        s = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz
+        s += cx * cx + cy * cy + cz * cz
+        gx += (uz * wy - uy * wz) * s / 6.0
+        gy += (ux * wz - uz * wx) * s / 6.0
+        gz += (uy * wx - ux * wy) * s / 6.0
+        lo0 = min(lo0, ax, bx, cx)
+        hi0 = max(hi0, ax, bx, cx)
+        lo1 = min(lo1, ay, by, cy)
+        hi1 = max(hi1, ay, by, cy)
+        lo2 = min(lo2, az, bz, cz)
+        hi2 = max(hi2, az, bz, cz)
+    if not omega > 0.0:
+        return _STAYED
+    # formula (5)'s step, relative to x like the box
+    dx = -gx / (2.0 * omega)
+    dy = -gy / (2.0 * omega)
+    dz = -gz / (2.0 * omega)
+    # step 2a: the container (bounding box of the star's outer vertices)
+    if not (lo0 <= dx <= hi0 and lo1 <= dy <= hi1 and lo2 <= dz <= hi2):
+        return _ILLEGAL
+    x_new = np.empty(3)
+    x_new[0], x_new[1], x_new[2] = vx + dx, vy + dy, vz + dz
+    # step 2b: signed volumes at x*, and the guard on the star's worst quality
+    q_before = np.inf
+    q_after = np.inf
+    for j in range(n):
+        pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+        vol6 = corner_volume6(x_new, pa, pb, pc)
+        if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
+            return _ILLEGAL
+        if use_guard:
+            q_before = min(q_before, corner_radius_ratio(points[v], pa, pb, pc))
+            q_after = min(q_after, corner_radius_ratio(x_new, pa, pb, pc))
+    if use_guard and q_after < min(q_before, guard):
+        return _GUARDED
+    points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
+    return _MOVED
+
+
+@numba.njit(cache=True, parallel=True)
 def _sweep_kernel(
     points: np.ndarray,
     tets: np.ndarray,
     indptr: np.ndarray,
     indices: np.ndarray,
-    vertex_idx: np.ndarray,
+    class_ptr: np.ndarray,
+    class_idx: np.ndarray,
     use_guard: bool,
     guard: float,
     outcome: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Gauss-Seidel sweep: formula (5), container test, volumes, optional guard.
+    """Gauss-Seidel sweep over colour classes: formula (5) and its legality.
 
-    ``points`` is updated in place vertex after vertex, so each vertex sees the
-    new positions of those before it.
+    ``points`` is updated in place class after class, so each vertex sees the
+    new positions of the classes before it; no two vertices of a class share a
+    tet, so a class moves in parallel with the same result as one by one.
+    ``outcome[i]`` is the code of ``class_idx[i]``.
     """
     max_star = 1
-    for v in vertex_idx:
+    for v in class_idx:
         max_star = max(max_star, indptr[v + 1] - indptr[v])
-    link = np.empty((max_star, 3), dtype=np.int64)
-    x_new = np.empty(3)
-    for pos in range(len(vertex_idx)):
-        v = vertex_idx[pos]
-        start, stop = indptr[v], indptr[v + 1]
-        n = stop - start
-        vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
-        omega = 0.0
-        gx = gy = gz = 0.0
-        lo0 = lo1 = lo2 = np.inf
-        hi0 = hi1 = hi2 = -np.inf
-        for j in range(n):
-            t = indices[start + j]
-            k = 0
-            while tets[t, k] != v:
-                k += 1
-            a, b, c = others_of(tets, t, k)
-            link[j, 0], link[j, 1], link[j, 2] = a, b, c
-            ax, ay, az = points[a, 0] - vx, points[a, 1] - vy, points[a, 2] - vz
-            bx, by, bz = points[b, 0] - vx, points[b, 1] - vy, points[b, 2] - vz
-            cx, cy, cz = points[c, 0] - vx, points[c, 1] - vy, points[c, 2] - vz
-            omega += (
-                ax * (by * cz - bz * cy)
-                - ay * (bx * cz - bz * cx)
-                + az * (bx * cy - by * cx)
-            ) / 6.0
-            # grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
-            ux, uy, uz = bx - ax, by - ay, bz - az
-            wx, wy, wz = cx - ax, cy - ay, cz - az
-            s = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz
-            s += cx * cx + cy * cy + cz * cz
-            gx += (uz * wy - uy * wz) * s / 6.0
-            gy += (ux * wz - uz * wx) * s / 6.0
-            gz += (uy * wx - ux * wy) * s / 6.0
-            lo0 = min(lo0, ax, bx, cx)
-            hi0 = max(hi0, ax, bx, cx)
-            lo1 = min(lo1, ay, by, cy)
-            hi1 = max(hi1, ay, by, cy)
-            lo2 = min(lo2, az, bz, cz)
-            hi2 = max(hi2, az, bz, cz)
-        if not omega > 0.0:
-            outcome[pos] = _STAYED
-            continue
-        # formula (5)'s step, relative to x like the box
-        dx = -gx / (2.0 * omega)
-        dy = -gy / (2.0 * omega)
-        dz = -gz / (2.0 * omega)
-        # step 2a: the container (bounding box of the star's outer vertices)
-        if not (lo0 <= dx <= hi0 and lo1 <= dy <= hi1 and lo2 <= dz <= hi2):
-            outcome[pos] = _ILLEGAL
-            continue
-        x_new[0], x_new[1], x_new[2] = vx + dx, vy + dy, vz + dz
-        # step 2b: signed volumes at x*, and the guard on the star's worst quality
-        legal = True
-        q_before = np.inf
-        q_after = np.inf
-        for j in range(n):
-            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-            vol6 = corner_volume6(x_new, pa, pb, pc)
-            if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
-                legal = False
-                break
-            if use_guard:
-                q_before = min(q_before, corner_radius_ratio(points[v], pa, pb, pc))
-                q_after = min(q_after, corner_radius_ratio(x_new, pa, pb, pc))
-        if not legal:
-            outcome[pos] = _ILLEGAL
-            continue
-        if use_guard and q_after < min(q_before, guard):
-            outcome[pos] = _GUARDED
-            continue
-        points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
-        outcome[pos] = _MOVED
+    for c in range(len(class_ptr) - 1):
+        for i in numba.prange(class_ptr[c], class_ptr[c + 1]):
+            link = np.empty((max_star, 3), dtype=np.int64)
+            outcome[i] = _sweep_vertex(
+                points, tets, indptr, indices, class_idx[i], use_guard, guard, link
+            )
 
 
 @dataclass(frozen=True)
@@ -360,18 +384,20 @@ def smooth_odt(
         return SmoothResult(pts, 0, 0, 0, 0, 0)
     indptr, indices = vertex_tets(tets, len(pts))
     if mode == "sweep":
-        outcome = np.empty(len(vertex_idx), dtype=np.int8)
+        class_ptr, class_idx = color_class_arrays(tets, len(pts), vertex_idx)
+        outcome = np.empty(len(class_idx), dtype=np.int8)
         _sweep_kernel(
             pts,
             tets,
             indptr,
             indices,
-            vertex_idx,
+            class_ptr,
+            class_idx,
             min_quality is not None,
             min_quality or 0.0,
             outcome,
         )
-        illegal_idx = vertex_idx[outcome == _ILLEGAL]
+        illegal_idx = np.sort(class_idx[outcome == _ILLEGAL])
         totals[0] = np.count_nonzero(outcome == _MOVED)
         totals[1] = len(illegal_idx)
         totals[4] = np.count_nonzero(outcome == _GUARDED)

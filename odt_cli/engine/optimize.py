@@ -34,7 +34,7 @@ from .kernels import (
     others_of,
     rho_and_gradient,
 )
-from .topology import color_classes, vertex_tets
+from .topology import color_class_arrays, vertex_tets
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -145,44 +145,51 @@ def _star_min(
 
 
 @numba.njit(cache=True)
-def _optimize_kernel(
+def _optimize_vertex(
     points: np.ndarray,
     tets: np.ndarray,
     indptr: np.ndarray,
     indices: np.ndarray,
-    vertex_idx: np.ndarray,
+    v: int,
     metric: int,
     max_steps: int,
     active_gap: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    moved = 0
-    max_star = 0
-    for v in vertex_idx:
-        max_star = max(max_star, indptr[v + 1] - indptr[v])
-    qual = np.empty(max_star)
-    grads = np.empty((max_star, 3))
+    qual: np.ndarray,
+    grads: np.ndarray,
+) -> bool:  # pragma: no cover - compiled
+    """Raise the minimum quality of ``v``'s star; ``qual``, ``grads`` are scratch
+    of at least the star's size.  Returns whether ``v`` moved."""
     x = np.empty(3)
     xt = np.empty(3)
-    for v in vertex_idx:
-        start, stop = indptr[v], indptr[v + 1]
-        if stop == start:
-            continue
-        x[:] = points[v]
-        scale = _star_scale(points, tets, indices, start, stop, v)
-        fd = 1e-6 * scale
-        step = 0.05 * scale
-        q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
-        if q0 <= 0.0:
-            continue  # an inverted or flat star is not ours to repair here
-        improved_any = False
-        for _ in range(max_steps):
-            # gradients of the active tets (within active_gap of the worst)
-            n_act = 0
-            for j in range(start, stop):
-                if qual[j - start] <= q0 + active_gap:
-                    t = indices[j]
+    g = np.empty(3)
+    start, stop = indptr[v], indptr[v + 1]
+    if stop == start:
+        return False
+    x[:] = points[v]
+    scale = _star_scale(points, tets, indices, start, stop, v)
+    fd = 1e-6 * scale
+    step = 0.05 * scale
+    q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
+    if q0 <= 0.0:
+        return False  # an inverted or flat star is not ours to repair here
+    improved_any = False
+    for _ in range(max_steps):
+        # gradients of the active tets (within active_gap of the worst)
+        n_act = 0
+        for j in range(start, stop):
+            if qual[j - start] <= q0 + active_gap:
+                t = indices[j]
+                if metric == 0:
+                    # the radius ratio's analytic gradient (one pass, not six)
+                    k = 0
+                    while tets[t, k] != v:
+                        k += 1
+                    a, b, c = others_of(tets, t, k)
+                    rho_and_gradient(x, points[a], points[b], points[c], g)
+                    grads[n_act, 0], grads[n_act, 1], grads[n_act, 2] = g[0], g[1], g[2]
+                else:
                     for c in range(3):
                         xt[:] = x
                         xt[c] = x[c] + fd
@@ -190,62 +197,102 @@ def _optimize_kernel(
                         xt[c] = x[c] - fd
                         qm = _tet_quality_at(points, tets, t, v, xt, metric)
                         grads[n_act, c] = (qp - qm) / (2.0 * fd)
-                    grads[n_act, 0], grads[n_act, 1], grads[n_act, 2] = _project(
-                        slide_mode[v],
-                        slide_dir[v],
-                        grads[n_act, 0],
-                        grads[n_act, 1],
-                        grads[n_act, 2],
-                    )
-                    n_act += 1
-            # min-norm point of the convex hull of the gradients (Gilbert)
-            z0, z1, z2 = grads[0, 0], grads[0, 1], grads[0, 2]
-            for _it in range(50):
-                best_j = 0
-                best_dot = np.inf
-                for j in range(n_act):
-                    dot = z0 * grads[j, 0] + z1 * grads[j, 1] + z2 * grads[j, 2]
-                    if dot < best_dot:
-                        best_dot, best_j = dot, j
-                zz = z0 * z0 + z1 * z1 + z2 * z2
-                if zz - best_dot <= 1e-12 * zz:
-                    break
-                d0 = grads[best_j, 0] - z0
-                d1 = grads[best_j, 1] - z1
-                d2 = grads[best_j, 2] - z2
-                dd = d0 * d0 + d1 * d1 + d2 * d2
-                if dd <= 0.0:
-                    break
-                lam = min(max((zz - best_dot) / dd, 0.0), 1.0)
-                z0, z1, z2 = z0 + lam * d0, z1 + lam * d1, z2 + lam * d2
-            norm = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
-            if norm * scale < 1e-9:
-                break  # stationary: no direction raises every active tet
-            z0, z1, z2 = z0 / norm, z1 / norm, z2 / norm
-            # backtracking line search on the star's minimum
-            accepted = False
-            trial = step
-            while trial > 1e-5 * scale:
-                xt[0] = x[0] + trial * z0
-                xt[1] = x[1] + trial * z1
-                xt[2] = x[2] + trial * z2
-                qn = _star_min(points, tets, indices, start, stop, v, xt, metric, qual)
-                if qn > q0 + 1e-12:
-                    x[:] = xt
-                    q0 = qn
-                    accepted = True
-                    break
-                trial *= 0.5
-            if not accepted:
+                grads[n_act, 0], grads[n_act, 1], grads[n_act, 2] = _project(
+                    slide_mode[v],
+                    slide_dir[v],
+                    grads[n_act, 0],
+                    grads[n_act, 1],
+                    grads[n_act, 2],
+                )
+                n_act += 1
+        # min-norm point of the convex hull of the gradients (Gilbert)
+        z0, z1, z2 = grads[0, 0], grads[0, 1], grads[0, 2]
+        for _it in range(50):
+            best_j = 0
+            best_dot = np.inf
+            for j in range(n_act):
+                dot = z0 * grads[j, 0] + z1 * grads[j, 1] + z2 * grads[j, 2]
+                if dot < best_dot:
+                    best_dot, best_j = dot, j
+            zz = z0 * z0 + z1 * z1 + z2 * z2
+            if zz - best_dot <= 1e-12 * zz:
                 break
-            improved_any = True
-            step = min(2.0 * trial, 0.2 * scale)
-            # qual must hold the accepted position's values for the next active set
-            q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
-        if improved_any:
-            points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
-            moved += 1
-    return moved
+            d0 = grads[best_j, 0] - z0
+            d1 = grads[best_j, 1] - z1
+            d2 = grads[best_j, 2] - z2
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            if dd <= 0.0:
+                break
+            lam = min(max((zz - best_dot) / dd, 0.0), 1.0)
+            z0, z1, z2 = z0 + lam * d0, z1 + lam * d1, z2 + lam * d2
+        norm = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+        if norm * scale < 1e-9:
+            break  # stationary: no direction raises every active tet
+        z0, z1, z2 = z0 / norm, z1 / norm, z2 / norm
+        # backtracking line search on the star's minimum
+        accepted = False
+        trial = step
+        while trial > 1e-5 * scale:
+            xt[0] = x[0] + trial * z0
+            xt[1] = x[1] + trial * z1
+            xt[2] = x[2] + trial * z2
+            qn = _star_min(points, tets, indices, start, stop, v, xt, metric, qual)
+            if qn > q0 + 1e-12:
+                x[:] = xt
+                q0 = qn
+                accepted = True
+                break
+            trial *= 0.5
+        if not accepted:
+            break
+        improved_any = True
+        step = min(2.0 * trial, 0.2 * scale)
+        # qual must hold the accepted position's values for the next active set
+        q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
+    if improved_any:
+        points[v, 0], points[v, 1], points[v, 2] = x[0], x[1], x[2]
+    return improved_any
+
+
+@numba.njit(cache=True, parallel=True)
+def _optimize_kernel(
+    points: np.ndarray,
+    tets: np.ndarray,
+    indptr: np.ndarray,
+    indices: np.ndarray,
+    class_ptr: np.ndarray,
+    class_idx: np.ndarray,
+    metric: int,
+    max_steps: int,
+    active_gap: float,
+    slide_mode: np.ndarray,
+    slide_dir: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """Optimise colour class after colour class; within a class no two vertices
+    share a tet, so they move in parallel without seeing each other."""
+    max_star = 1
+    for v in class_idx:
+        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    moved = np.zeros(len(class_idx), dtype=np.bool_)
+    for c in range(len(class_ptr) - 1):
+        for i in numba.prange(class_ptr[c], class_ptr[c + 1]):
+            qual = np.empty(max_star)
+            grads = np.empty((max_star, 3))
+            moved[i] = _optimize_vertex(
+                points,
+                tets,
+                indptr,
+                indices,
+                class_idx[i],
+                metric,
+                max_steps,
+                active_gap,
+                slide_mode,
+                slide_dir,
+                qual,
+                grads,
+            )
+    return int(moved.sum())
 
 
 def optimize_vertices(
@@ -260,9 +307,10 @@ def optimize_vertices(
 ) -> OptimizeResult:
     """Move each listed vertex to raise the minimum quality of its star.
 
-    Vertices are visited in the given order (Gauss-Seidel); each move strictly
-    raises its star's minimum quality, so no tet inverts and the mesh's minimum
-    never drops.
+    Vertices are visited in colour classes (no two members of a class share a
+    tet; greedy in the given order, so the first vertices come first), a class
+    at a time, its members in parallel; each move strictly raises its star's
+    minimum quality, so no tet inverts and the mesh's minimum never drops.
 
     Parameters
     ----------
@@ -290,13 +338,16 @@ def optimize_vertices(
     pts = np.array(points, dtype=np.float64)
     if len(vertex_idx) == 0:
         return OptimizeResult(pts, 0)
-    indptr, indices = vertex_tets(tets, len(pts))
+    tets64 = np.ascontiguousarray(tets, dtype=np.int64)
+    indptr, indices = vertex_tets(tets64, len(pts))
+    class_ptr, class_idx = color_class_arrays(tets64, len(pts), vertex_idx)
     moved = _optimize_kernel(
         pts,
-        np.ascontiguousarray(tets, dtype=np.int64),
+        tets64,
         indptr,
         indices,
-        np.asarray(vertex_idx, dtype=np.int64),
+        class_ptr,
+        class_idx,
         METRIC_IDS[metric],
         max_steps,
         active_gap,
@@ -613,18 +664,14 @@ def smooth_mean_quality(
     indptr, indices = vertex_tets(tets, len(pts))
     if metric == "radius_ratio" and guard == "dihedral":
         tets64 = np.ascontiguousarray(tets, dtype=np.int64)
-        classes = color_classes(
-            tets64, len(pts), np.asarray(vertex_idx, dtype=np.int64)
-        )
-        class_ptr = np.zeros(len(classes) + 1, dtype=np.int64)
-        np.cumsum([len(c) for c in classes], out=class_ptr[1:])
+        class_ptr, class_idx = color_class_arrays(tets64, len(pts), vertex_idx)
         moved = _polish_rho_kernel(
             pts,
             tets64,
             indptr,
             indices,
             class_ptr,
-            np.concatenate(classes).astype(np.int64),
+            class_idx,
             max_steps,
             floor,
             guard_floor,

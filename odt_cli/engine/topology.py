@@ -140,3 +140,13 @@ def color_classes(
     order = np.argsort(c, kind="stable")
     splits = np.flatnonzero(np.diff(c[order])) + 1
     return [vertex_idx[o] for o in np.split(order, splits)]
+
+
+def color_class_arrays(
+    tets: IndexArray, n_points: int, vertex_idx: IndexArray
+) -> tuple[IndexArray, IndexArray]:
+    """:func:`color_classes` as a CSR pair ``(class_ptr, class_idx)`` for kernels."""
+    classes = color_classes(tets, n_points, np.asarray(vertex_idx, dtype=np.int64))
+    class_ptr = np.zeros(len(classes) + 1, dtype=np.int64)
+    np.cumsum([len(c) for c in classes], out=class_ptr[1:])
+    return class_ptr, np.concatenate(classes).astype(np.int64)
