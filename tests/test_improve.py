@@ -150,3 +150,36 @@ def test_improve_keeps_invariants_on_random_meshes(seed, n, carve):
     assert radius_ratios(result.mesh.points[result.mesh.tets]).min() == pytest.approx(
         result.after.radius_ratio_min
     )
+
+
+def test_work_order_round_trip_and_locality():
+    # improve works in a Morton numbering; going there and back must give the
+    # input exactly (points, tets, regions, cell data), and the numbering must
+    # bring the vertices of a tet closer together in memory
+    from odt_cli.engine.improve import _WorkOrder
+
+    base = carved_two_region(300, seed=3)
+    rng = np.random.default_rng(0)
+    shuffle = rng.permutation(base.n_points)
+    inv = np.argsort(shuffle)
+    mesh = TetMesh.from_arrays(
+        base.points[shuffle],
+        inv[base.tets],
+        regions=base.regions,
+        cell_data={"tag": np.arange(base.n_tets)},
+    )
+    order = _WorkOrder.of(mesh)
+    assert np.array_equal(np.sort(order.perm), np.arange(mesh.n_points))
+    assert np.array_equal(np.sort(order.tet_order), np.arange(mesh.n_tets))
+    state = order.state(mesh, None)
+    # the working neighbours are those of the working tets
+    from odt_cli.engine.topology import tet_neighbors
+
+    assert np.array_equal(state.neighbors, tet_neighbors(state.tets, mesh.n_points))
+    back = order.mesh(mesh, state)
+    assert np.array_equal(back.points, mesh.points)
+    assert np.array_equal(back.tets, mesh.tets)
+    assert np.array_equal(back.regions, mesh.regions)
+    assert np.array_equal(back.cell_data["tag"], np.arange(mesh.n_tets))
+    spread = np.ptp(mesh.tets, axis=1).mean()
+    assert np.ptp(state.tets, axis=1).mean() < 0.5 * spread

@@ -45,6 +45,7 @@ from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, summarize
 from .retriangulate import flip_to_delaunay, flip_to_quality
+from .topology import locality_order
 
 logger = logging.getLogger(__name__)
 
@@ -247,6 +248,46 @@ class _State:
         return int(result.n_flips)  # type: ignore[attr-defined]
 
 
+@dataclass(frozen=True)
+class _WorkOrder:
+    """The numbering a run works in (:func:`topology.locality_order`), and back.
+
+    The input's point numbering is restored on output; tets come out sorted by
+    the input tet they inherit from, so untouched tets keep their input order.
+    """
+
+    perm: IndexArray  # old index of each working point
+    tet_order: IndexArray  # old index of each working tet
+
+    @classmethod
+    def of(cls, mesh: TetMesh) -> _WorkOrder:
+        perm, tet_order = locality_order(mesh.points, mesh.tets)
+        return cls(perm, tet_order)
+
+    def state(self, mesh: TetMesh, slide: SlideConstraints | None) -> _State:
+        inv = np.empty_like(self.perm)
+        inv[self.perm] = np.arange(len(self.perm))
+        tet_inv = np.empty_like(self.tet_order)
+        tet_inv[self.tet_order] = np.arange(len(self.tet_order))
+        nbr = mesh.neighbors[self.tet_order]
+        return _State(
+            points=mesh.points[self.perm],
+            tets=inv[mesh.tets[self.tet_order]],
+            locked=mesh.locked_faces[self.tet_order],
+            neighbors=np.where(nbr >= 0, tet_inv[np.maximum(nbr, 0)], -1),
+            parent=self.tet_order.copy(),
+            slide=slide,
+        )
+
+    def mesh(self, mesh: TetMesh, state: _State) -> TetMesh:
+        points = np.empty_like(state.points)
+        points[self.perm] = state.points
+        by_parent = np.argsort(state.parent, kind="stable")
+        return mesh.with_points(points).with_tets(
+            self.perm[state.tets[by_parent]], state.parent[by_parent]
+        )
+
+
 def improve(
     mesh: TetMesh,
     options: ImproveOptions | None = None,
@@ -274,18 +315,17 @@ def improve(
     start = time.perf_counter()
     rng = np.random.default_rng(opts.seed)
     before = summarize(mesh, threshold=opts.threshold)
-    movable = mesh.free_vertex_mask
+    order = _WorkOrder.of(mesh)
+    movable = mesh.free_vertex_mask[order.perm]
     slide = slide_constraints(mesh) if opts.boundary == "slide" else None
-    # the quality phase may also move the boundary vertices that can slide
-    q_movable = movable | (slide.mode > 0) if slide is not None else movable
-    state = _State(
-        points=np.array(mesh.points),
-        tets=np.array(mesh.tets),
-        locked=mesh.locked_faces,
-        neighbors=mesh.neighbors,
-        parent=np.arange(mesh.n_tets),
-        slide=slide,
+    work_slide = (
+        SlideConstraints(slide.mode[order.perm], slide.direction[order.perm])
+        if slide is not None
+        else None
     )
+    # the quality phase may also move the boundary vertices that can slide
+    q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
+    state = order.state(mesh, work_slide)
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
     last_good = _snapshot(state)
@@ -316,7 +356,7 @@ def improve(
             )
         problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
-            problem = "; ".join(violations(mesh, _to_mesh(mesh, state), slide=slide))
+            problem = "; ".join(violations(mesh, order.mesh(mesh, state), slide=slide))
         if problem:
             rolled_back.append(f"cycle {cycle}: {problem}")
             stop_reason = f"invariant violated in cycle {cycle}, rolled back"
@@ -361,13 +401,13 @@ def improve(
             or float(state.qualities("radius_ratio").min()) < in_min
         ):
             _restore(state, best)
-    final = _to_mesh(mesh, state)
+    final = order.mesh(mesh, state)
     rho_ids = METRIC_IDS["radius_ratio"]
     if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
         if opts.quality_phase:
             # never return a mesh whose worst tet is worse than the input's
             _restore(state, best)
-            final = _to_mesh(mesh, state)
+            final = order.mesh(mesh, state)
             stop_reason += "; returned the best cycle"
         else:
             # the paper's method alone is reported as it is: ODT + Delaunay is
@@ -638,10 +678,6 @@ def _restore(state: _State, saved: _State) -> None:
     state.points, state.tets = saved.points.copy(), saved.tets.copy()
     state.locked, state.neighbors = saved.locked.copy(), saved.neighbors.copy()
     state.parent = saved.parent.copy()
-
-
-def _to_mesh(mesh: TetMesh, state: _State) -> TetMesh:
-    return mesh.with_points(state.points).with_tets(state.tets, state.parent)
 
 
 def _rank(in_min: float, rho_min: float, rho_mean: float) -> tuple[int, float]:

@@ -12,12 +12,12 @@ batch of vertices with ``np.bincount`` scatter-adds.
 Moves are applied in a sweep by default: a compiled loop visits the free vertices
 and moves each at once (Gauss-Seidel, the paper's "point by point"), so each
 vertex's legality check sees the current positions of its neighbours and is
-exact.  The sweep goes colour class by colour class (no two vertices of a class
-share a tet) and moves a class in parallel, which gives the same result as one
-vertex after the other in that order.  ``mode="jacobi"`` computes every target from the old
+exact. The sweep goes colour class by colour class (no two vertices of a class share
+a tet) and moves a class in parallel, which gives the same result as one vertex
+after the other in that order. ``mode="jacobi"`` computes every target from the old
 positions with vectorised scatter-adds, moves all legal ones together and then
 undoes moves until no tet is inverted (neighbours moved together can invert a tet
-that each alone would not).  Vertices where formula (5) is illegal go to the
+that each alone would not). Vertices where formula (5) is illegal go to the
 constrained fallback in colour classes (no two of a class share a tet), so each
 class is an exact, independent batch.
 """
