@@ -444,29 +444,39 @@ def _allocate(
     """Copy the mesh into arrays with spare capacity for the kernels."""
     m = len(tets)
     cap = m + int(_SPARE_FRACTION * m) + _SPARE_MIN  # the kernels grow it if needed
-    t = np.zeros((cap, 4), dtype=np.int64)
-    t[:m] = tets
-    nb = np.full((cap, 4), -1, dtype=np.int64)
-    nb[:m] = nbr
-    lk = np.zeros((cap, 4), dtype=np.bool_)
-    lk[:m] = locked
-    _symmetrize_locks(nb, lk, m)
-    parent = np.full(cap, -1, dtype=np.int64)
-    parent[:m] = np.arange(m)
-    alive = np.zeros(cap, dtype=np.bool_)
-    alive[:m] = True
+    t, nb, lk, parent, alive = _allocate_kernel(tets, nbr, locked, cap)
     free = np.zeros(cap, dtype=np.int64)
     ctr = np.array([m, 0], dtype=np.int64)  # slots used, free-list length
     return pts, t, nb, lk, parent, alive, free, ctr
 
 
-def _symmetrize_locks(nbr: IndexArray, lk: BoolArray, m: int) -> None:
-    """Lock a face on both sides when it is locked on either (in place)."""
-    t, k = np.nonzero(lk[:m] & (nbr[:m] >= 0))
-    o = nbr[t, k]
-    j = np.argmax(nbr[o] == t[:, None], axis=1)
-    back = nbr[o, j] == t
-    lk[o[back], j[back]] = True
+@numba.njit(cache=True)
+def _allocate_kernel(
+    tets: IndexArray, nbr: IndexArray, locked: BoolArray, cap: int
+) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray]:
+    """The arrays of :func:`_allocate`; a face locked on either side is locked on
+    both."""
+    m = tets.shape[0]
+    t = np.zeros((cap, 4), dtype=np.int64)
+    nb = np.full((cap, 4), -1, dtype=np.int64)
+    lk = np.zeros((cap, 4), dtype=np.bool_)
+    parent = np.full(cap, -1, dtype=np.int64)
+    alive = np.zeros(cap, dtype=np.bool_)
+    for i in range(m):
+        for k in range(4):
+            t[i, k] = tets[i, k]
+            nb[i, k] = nbr[i, k]
+            lk[i, k] = locked[i, k]
+        parent[i] = i
+        alive[i] = True
+    for i in range(m):
+        for k in range(4):
+            o = nb[i, k]
+            if lk[i, k] and o >= 0:
+                for j in range(4):
+                    if nb[o, j] == i:
+                        lk[o, j] = True
+    return t, nb, lk, parent, alive
 
 
 def _compact(
@@ -479,20 +489,50 @@ def _compact(
     counts: IndexArray,
 ) -> FlipResult:
     """Drop dead slots and renumber the neighbour links."""
-    keep = np.flatnonzero(alive[:n_used])
-    remap = np.full(n_used, -1, dtype=np.int64)
-    remap[keep] = np.arange(len(keep))
-    nb = nbr[keep]
-    nb = np.where(nb >= 0, remap[np.maximum(nb, 0)], -1)
+    out_t, out_nb, out_lk, out_parent = _compact_kernel(
+        tets, nbr, lk, parent, alive, n_used
+    )
     by_kind = {kind: int(c) for kind, c in zip(FLIP_KINDS, counts, strict=True)}
     return FlipResult(
-        tets=tets[keep],
-        parent=parent[keep],
-        locked=lk[keep],
-        neighbors=nb,
+        tets=out_t,
+        parent=out_parent,
+        locked=out_lk,
+        neighbors=out_nb,
         n_flips=int(counts.sum()),
         n_flips_by_kind=by_kind,
     )
+
+
+@numba.njit(cache=True)
+def _compact_kernel(
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    parent: IndexArray,
+    alive: BoolArray,
+    n_used: int,
+) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray]:
+    remap = np.full(n_used, -1, dtype=np.int64)
+    count = 0
+    for i in range(n_used):
+        if alive[i]:
+            remap[i] = count
+            count += 1
+    out_t = np.empty((count, 4), dtype=np.int64)
+    out_nb = np.empty((count, 4), dtype=np.int64)
+    out_lk = np.empty((count, 4), dtype=np.bool_)
+    out_parent = np.empty(count, dtype=np.int64)
+    for i in range(n_used):
+        r = remap[i]
+        if r < 0:
+            continue
+        for k in range(4):
+            out_t[r, k] = tets[i, k]
+            o = nbr[i, k]
+            out_nb[r, k] = remap[o] if o >= 0 else -1
+            out_lk[r, k] = lk[i, k]
+        out_parent[r] = parent[i]
+    return out_t, out_nb, out_lk, out_parent
 
 
 # --------------------------------------------------------------------------------
