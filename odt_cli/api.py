@@ -260,13 +260,9 @@ def _export(mesh: TetMesh, kind: str, *, with_quality: bool) -> Any:
 
     extra = None
     if with_quality:
-        from .engine.quality import min_dihedral_angles, radius_ratios
+        from .engine.quality import cell_quality_arrays
 
-        tp = mesh.points[mesh.tets]
-        extra = {
-            "radius_ratio": radius_ratios(tp),
-            "min_dihedral": np.degrees(min_dihedral_angles(tp)),
-        }
+        extra = cell_quality_arrays(mesh.points, mesh.tets)
     out = to_meshio(mesh, extra)
     if kind == "pyvista":
         import pyvista  # noqa: TID251 - the one module that may

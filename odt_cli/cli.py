@@ -369,10 +369,9 @@ def _stats_file(task: _Task, on_cycle: Any = None) -> _Outcome:
 
 
 def _improve_file(task: _Task, on_cycle: Any = None) -> _Outcome:
-    import numpy as np
 
     from .engine.improve import improve as run_improve
-    from .engine.quality import min_dihedral_angles, radius_ratios
+    from .engine.quality import cell_quality_arrays
     from .errors import UsageError
     from .io import check_output, write_mesh
     from .report import improve_dict, quality_histograms
@@ -387,12 +386,7 @@ def _improve_file(task: _Task, on_cycle: Any = None) -> _Outcome:
     mesh, surface = _read_input(task)
     result = run_improve(mesh, task.options, on_cycle=on_cycle)
     out = result.mesh
-    tp = out.points[out.tets]
-    quality = {
-        "radius_ratio": radius_ratios(tp),
-        "min_dihedral": np.degrees(min_dihedral_angles(tp)),
-    }
-    write_mesh(out, task.dst, extra_cell_data=quality)
+    write_mesh(out, task.dst, extra_cell_data=cell_quality_arrays(out.points, out.tets))
     report = improve_dict(result, task.src_label, str(task.dst_label))
     notes = _run_notes(result)
     if surface is not None:
@@ -402,7 +396,7 @@ def _improve_file(task: _Task, on_cycle: Any = None) -> _Outcome:
     if task.histograms:
         hist = {
             "before": quality_histograms(mesh.points[mesh.tets]),
-            "after": quality_histograms(tp),
+            "after": quality_histograms(out.points[out.tets]),
         }
     return _Outcome(
         task.src_label,

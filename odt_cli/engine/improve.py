@@ -413,6 +413,7 @@ def improve(
             # the paper's method alone is reported as it is: ODT + Delaunay is
             # blind to slivers and can lower the worst tet
             stop_reason += "; the minimum quality dropped (paper's method alone)"
+    del state, best, last_good  # the working copies: free them before the checks
     problems = violations(mesh, final, slide=slide)
     if problems:
         rolled_back.extend(problems)

@@ -17,10 +17,27 @@ from .topology import TET_EDGES, face_keys
 VOLUME_RTOL = 1e-9
 
 
+# Tets per chunk of the volume checks: bounds the (chunk, 6, 3) temporaries.
+CHUNK = 65536
+
+
 def volume_floor(tet_points: np.ndarray) -> np.ndarray:
     """Per-tet volume below which a tet counts as flat: 1e-12 of longest edge cubed."""
     d = tet_points[:, TET_EDGES[:, 1]] - tet_points[:, TET_EDGES[:, 0]]
     return 1e-12 * np.einsum("mei,mei->me", d, d).max(axis=1) ** 1.5
+
+
+def volumes_and_flat(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, int]:
+    """Signed volume of every tet, and how many are flat or inverted (numpy, by
+    chunks of ``CHUNK`` tets so the temporaries stay small)."""
+    vol = np.empty(len(tets))
+    flat = 0
+    for lo in range(0, len(tets), CHUNK):
+        tp = points[tets[lo : lo + CHUNK]]
+        v = signed_volumes(tp)
+        vol[lo : lo + CHUNK] = v
+        flat += int(np.count_nonzero(v <= volume_floor(tp)))
+    return vol, flat
 
 
 def violations(
@@ -56,14 +73,10 @@ def violations(
             np.count_nonzero((after.points[fixed] != before.points[fixed]).any(axis=1))
         )
         problems.append(f"{n_moved} constrained vertices moved")
-    tp_after = after.points[after.tets]
-    vol_after = signed_volumes(tp_after)
-    tp_before = before.points[before.tets]
-    vol_before = signed_volumes(tp_before)
+    vol_after, flat_after = volumes_and_flat(after.points, after.tets)
+    vol_before, flat_before = volumes_and_flat(before.points, before.tets)
     if (vol_after < 0).any():
         problems.append(f"{int(np.count_nonzero(vol_after < 0))} inverted tets")
-    flat_after = int(np.count_nonzero(vol_after <= volume_floor(tp_after)))
-    flat_before = int(np.count_nonzero(vol_before <= volume_floor(tp_before)))
     if flat_after > flat_before:
         problems.append(f"flat tets increased: {flat_before} -> {flat_after}")
     cb, ca = before.constrained_faces, after.constrained_faces

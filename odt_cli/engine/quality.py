@@ -164,6 +164,18 @@ METRICS: dict[str, Callable[[FloatArray], FloatArray]] = {
 }
 
 
+def cell_quality_arrays(
+    points: FloatArray, tets: npt.NDArray[np.int64]
+) -> dict[str, FloatArray]:
+    """The per-tet arrays written with an improved mesh: ``radius_ratio`` and
+    ``min_dihedral`` (degrees)."""
+    measures = tet_measure_columns(points, tets)
+    return {
+        "radius_ratio": measures[:, 1].copy(),
+        "min_dihedral": np.degrees(measures[:, 2]),
+    }
+
+
 @dataclass(frozen=True)
 class QualitySummary:
     """The figures ``odt stats`` reports for one mesh."""
