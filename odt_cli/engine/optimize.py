@@ -461,41 +461,6 @@ def _mean_kernel(
 
 
 @numba.njit(cache=True)
-def _polish_trial(
-    points: np.ndarray,
-    link: np.ndarray,
-    n: int,
-    x: np.ndarray,
-    d: np.ndarray,
-    t: float,
-    xt: np.ndarray,
-    limit: float,
-    guard_limit: float,
-) -> tuple[float, bool]:  # pragma: no cover - compiled
-    """The star's total radius ratio at ``x + t d`` (into ``xt``), and whether the
-    floors hold there (every tet's radius ratio ``>= limit``, positive, and its
-    dihedral sine ``>= guard_limit``, checked only when the rest passes)."""
-    for c in range(3):
-        xt[c] = x[c] + t * d[c]
-    total = 0.0
-    worst = np.inf
-    for j in range(n):
-        pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-        q = corner_radius_ratio(xt, pa, pb, pc)
-        if corner_volume6(xt, pa, pb, pc) <= 0.0:
-            q = -1.0
-        total += q
-        worst = min(worst, q)
-    if worst < limit:
-        return total, False
-    for j in range(n):
-        pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-        if corner_min_sine(xt, pa, pb, pc) < guard_limit:
-            return total, False
-    return total, True
-
-
-@numba.njit(cache=True)
 def _polish_vertex(
     points: np.ndarray,
     tets: np.ndarray,
@@ -559,30 +524,43 @@ def _polish_vertex(
         norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
         if norm * scale < 1e-9:
             break
-        for c in range(3):
-            g[c] /= norm  # the unit ascent direction; the slope along it is norm
         trial = step
         accepted = False
         while trial > 1e-4 * scale:
-            t_tot, t_ok = _polish_trial(
-                points, link, n, x, g, trial, xt, limit, guard_limit
-            )
-            # the quadratic through f(0), the slope and f(trial) peaks at t_star;
-            # when that is well short of trial (an overshoot) try it first
-            curv = (t_tot - total - norm * trial) / (trial * trial)
-            if curv < 0.0:
-                t_star = -norm / (2.0 * curv)
-                if t_star < 0.7 * trial and t_star > 1e-4 * scale:
-                    s_tot, s_ok = _polish_trial(
-                        points, link, n, x, g, t_star, xt, limit, guard_limit
+            for c in range(3):
+                xt[c] = x[c] + trial * g[c] / norm
+            new_total = 0.0
+            new_worst = np.inf
+            for j in range(n):
+                q = corner_radius_ratio(
+                    xt, points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+                )
+                if (
+                    corner_volume6(
+                        xt,
+                        points[link[j, 0]],
+                        points[link[j, 1]],
+                        points[link[j, 2]],
                     )
-                    if s_ok and s_tot > total + 1e-12 and (not t_ok or s_tot >= t_tot):
-                        t_tot, t_ok, trial = s_tot, True, t_star
-                    elif not t_ok:
-                        trial = t_star  # halve on from the better guess
-            if t_ok and t_tot > total + 1e-12:
-                for c in range(3):
-                    x[c] = x[c] + trial * g[c]
+                    <= 0.0
+                ):
+                    q = -1.0
+                new_total += q
+                new_worst = min(new_worst, q)
+            ok = new_total > total + 1e-12 and new_worst >= limit
+            if ok:
+                for j in range(n):
+                    sn = corner_min_sine(
+                        xt,
+                        points[link[j, 0]],
+                        points[link[j, 1]],
+                        points[link[j, 2]],
+                    )
+                    if sn < guard_limit:
+                        ok = False
+                        break
+            if ok:
+                x[:] = xt
                 accepted = True
                 break
             trial *= 0.5
