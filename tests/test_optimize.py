@@ -76,3 +76,33 @@ def test_unknown_metric_is_refused():
     mesh = TetMesh.from_arrays(*random_cube(50, seed=1))
     with pytest.raises(ValueError, match="metric"):
         optimize_vertices(mesh.points, mesh.tets, np.array([0]), metric="nope")
+
+
+def test_guarded_optimisation_keeps_the_guard_floor():
+    # raise the smallest dihedral sines while the radius ratio is guarded: every
+    # accepted move keeps its star's worst radius ratio >= min(old, floor), so
+    # the mesh's worst cannot fall below min(its old value, floor); unguarded,
+    # the same optimisation trades it away
+    from odt_cli.engine.improve import ImproveOptions, improve
+
+    mesh = TetMesh.from_arrays(*random_cube(600, seed=33))
+    mesh = improve(mesh, ImproveOptions(cycles=3, polish_rounds=0)).mesh
+    tp = mesh.points[mesh.tets]
+    s, q = min_sines(tp), radius_ratios(tp)
+    vs = np.unique(mesh.tets[s < np.quantile(s, 0.1)])
+    vs = vs[mesh.free_vertex_mask[vs]]
+    floor = 0.45
+    res = optimize_vertices(
+        mesh.points,
+        mesh.tets,
+        vs,
+        metric="dihedral",
+        guard="radius_ratio",
+        guard_floor=floor,
+    )
+    tp2 = res.points[mesh.tets]
+    assert (np.linalg.det(tp2[:, 1:] - tp2[:, :1]) > 0).all()
+    assert min_sines(tp2).min() > s.min()
+    assert radius_ratios(tp2).min() >= min(q.min(), floor) - 1e-12
+    free = optimize_vertices(mesh.points, mesh.tets, vs, metric="dihedral")
+    assert radius_ratios(free.points[mesh.tets]).min() < q.min()

@@ -551,14 +551,17 @@ def _repair(
     return flips, opt.moved
 
 
-# Dihedral angles outside [30, 150] degrees have a sine below sin(30 deg); the final
+# Dihedral angles outside [30, 150] degrees have a sine below sin(30 deg) (30.05 is
+# used: a hair of margin over round-off in how angles are reported); the final
 # phase repairs the tets whose min_sine (sine over the regular tet's) is below this.
-DIHEDRAL_REPAIR = float(np.sin(np.radians(30.0)) / (2.0 * np.sqrt(2.0) / 3.0))
+DIHEDRAL_REPAIR = float(np.sin(np.radians(30.05)) / (2.0 * np.sqrt(2.0) / 3.0))
 # A dihedral repair is undone if it lowers the mean radius ratio by more than this
 # fraction, or the worst quality below DIHEDRAL_RHO_FLOOR (where it was higher).
 DIHEDRAL_MEAN_COST = 0.004
 DIHEDRAL_FIRST_COST = 0.01  # before the polish rounds, which win most of it back
 DIHEDRAL_RHO_FLOOR = 0.4
+# The dihedral finish guards the radius ratio at this (where it was higher).
+DIHEDRAL_FINISH_RHO = 0.45
 
 
 def _polish(
@@ -600,6 +603,11 @@ def _polish(
     # slivers and needles are gone; small and large dihedral angles may remain
     # (the polish rounds win back most of what this costs the mean)
     stage(dihedral_repair, DIHEDRAL_FIRST_COST, DIHEDRAL_RHO_FLOOR)
+    stage(
+        lambda: _dihedral_finish(state, movable),
+        DIHEDRAL_FIRST_COST,
+        DIHEDRAL_RHO_FLOOR,
+    )
     for _ in range(opts.polish_rounds):
         if not stage(lambda: _polish_round(state, movable, opts), 0.0):
             break
@@ -607,6 +615,45 @@ def _polish(
     # angles again where that is cheap (on meshes whose bad angles sit at a fixed
     # boundary it would trade a lot of mean for angles it cannot fix)
     stage(dihedral_repair, DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
+    # what is left below 30 degrees: its own angles, the radius ratio as a guard
+    stage(
+        lambda: _dihedral_finish(state, movable),
+        DIHEDRAL_MEAN_COST,
+        DIHEDRAL_RHO_FLOOR,
+    )
+
+
+def _dihedral_finish(state: _State, movable: BoolArray) -> None:
+    """Raise the dihedral angles still below 30 degrees (``DIHEDRAL_REPAIR``).
+
+    The dihedral sine of their free vertices' stars is maximised with the radius
+    ratio guarded at ``DIHEDRAL_FINISH_RHO`` (where it was higher): the combined
+    measure of the earlier repairs stops where a star's worst radius ratio, not
+    the angle, is its minimum.  No flips: min-sine flips know no radius-ratio
+    floor.
+    """
+    target = DIHEDRAL_REPAIR
+    for _ in range(2):
+        q = state.qualities("dihedral")
+        bad = q < target
+        if not bad.any():
+            return
+        vs = np.unique(state.tets[bad])
+        vs = vs[movable[vs]]
+        if len(vs) == 0:
+            return
+        worst = np.full(len(state.points), np.inf)
+        np.minimum.at(worst, state.tets[bad].reshape(-1), np.repeat(q[bad], 4))
+        vs = vs[np.argsort(worst[vs], kind="stable")]
+        state.points = optimize_vertices(
+            state.points,
+            state.tets,
+            vs,
+            metric="dihedral",
+            guard="radius_ratio",
+            guard_floor=DIHEDRAL_FINISH_RHO,
+            slide=state.slide,
+        ).points
 
 
 def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:

@@ -154,13 +154,17 @@ def _optimize_vertex(
     metric: int,
     max_steps: int,
     active_gap: float,
+    guard: int,
+    guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
     qual: np.ndarray,
     grads: np.ndarray,
 ) -> bool:  # pragma: no cover - compiled
     """Raise the minimum quality of ``v``'s star; ``qual``, ``grads`` are scratch
-    of at least the star's size.  Returns whether ``v`` moved."""
+    of at least the star's size.  With ``guard >= 0`` a step is taken only if the
+    star's minimum of that metric stays at least ``min(its old value,
+    guard_floor)``.  Returns whether ``v`` moved."""
     x = np.empty(3)
     xt = np.empty(3)
     g = np.empty(3)
@@ -174,6 +178,12 @@ def _optimize_vertex(
     q0 = _star_min(points, tets, indices, start, stop, v, x, metric, qual)
     if q0 <= 0.0:
         return False  # an inverted or flat star is not ours to repair here
+    guard_limit = -np.inf
+    if guard >= 0:
+        guard_limit = min(
+            _star_min(points, tets, indices, start, stop, v, x, guard, grads[:, 0]),
+            guard_floor,
+        )
     improved_any = False
     for _ in range(max_steps):
         # gradients of the active tets (within active_gap of the worst)
@@ -237,7 +247,13 @@ def _optimize_vertex(
             xt[1] = x[1] + trial * z1
             xt[2] = x[2] + trial * z2
             qn = _star_min(points, tets, indices, start, stop, v, xt, metric, qual)
-            if qn > q0 + 1e-12:
+            if qn > q0 + 1e-12 and (
+                guard < 0
+                or _star_min(
+                    points, tets, indices, start, stop, v, xt, guard, grads[:, 0]
+                )
+                >= guard_limit
+            ):
                 x[:] = xt
                 q0 = qn
                 accepted = True
@@ -265,6 +281,8 @@ def _optimize_kernel(
     metric: int,
     max_steps: int,
     active_gap: float,
+    guard: int,
+    guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
@@ -287,6 +305,8 @@ def _optimize_kernel(
                 metric,
                 max_steps,
                 active_gap,
+                guard,
+                guard_floor,
                 slide_mode,
                 slide_dir,
                 qual,
@@ -303,6 +323,8 @@ def optimize_vertices(
     metric: str = "radius_ratio",
     max_steps: int = 20,
     active_gap: float = 0.02,
+    guard: str | None = None,
+    guard_floor: float = 0.0,
     slide: SlideConstraints | None = None,
 ) -> OptimizeResult:
     """Move each listed vertex to raise the minimum quality of its star.
@@ -325,6 +347,11 @@ def optimize_vertices(
         Ascent steps per vertex.
     active_gap : float
         Tets within this of the star's worst quality form the active set.
+    guard : {None, "radius_ratio", "dihedral", "mean_ratio", "combined"}
+        A second measure no step may lower the star's minimum of below
+        ``min(its old value, guard_floor)``; e.g. raise the dihedral angles
+        without letting the radius ratio fall below 0.4.
+    guard_floor : float
     slide : SlideConstraints, optional
         Boundary vertices that may slide: within their plane (mode 1) or along
         their line (mode 2); every other listed vertex moves freely.
@@ -333,8 +360,11 @@ def optimize_vertices(
     -------
     OptimizeResult
     """
-    if metric not in METRIC_IDS:
-        raise ValueError(f"metric must be one of {sorted(METRIC_IDS)}, got {metric!r}")
+    for name in (metric, guard or metric):
+        if name not in METRIC_IDS:
+            raise ValueError(
+                f"metric must be one of {sorted(METRIC_IDS)}, got {name!r}"
+            )
     pts = np.array(points, dtype=np.float64)
     if len(vertex_idx) == 0:
         return OptimizeResult(pts, 0)
@@ -351,6 +381,8 @@ def optimize_vertices(
         METRIC_IDS[metric],
         max_steps,
         active_gap,
+        -1 if guard is None else METRIC_IDS[guard],
+        float(guard_floor),
         *_slide_arrays(slide, len(pts)),
     )
     return OptimizeResult(pts, int(moved))
