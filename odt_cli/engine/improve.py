@@ -187,6 +187,10 @@ MIN_SLACK = 1e-12
 # Min-objective flip passes start only from tets below this quality.
 SKIP_ABOVE = 0.5
 
+# The cycles' guard (see _cycle), switched on when a cycle leaves the worst tet
+# below the input's.
+GUARD_NONE, GUARD_FLIPS = 0, 1
+
 # Tets below this radius ratio count as "bad" in the account of what remains.
 BAD_RHO = 0.1
 
@@ -335,24 +339,26 @@ def improve(
     in_min = before.radius_ratio_min - MIN_SLACK
     best = _snapshot(state)
     best_key = _rank(in_min, before.radius_ratio_min, before.radius_ratio_mean)
+    top: _State | None = None  # the best mean among cycles below the input's min
+    top_mean = -np.inf
     history: list[CycleRecord] = []
     rolled_back: list[str] = []
     stop_reason = "cycles"
     prev_mean = before.radius_ratio_mean
-    guarded = opts.quality_phase and opts.delaunay_guard
+    guard = GUARD_FLIPS if opts.quality_phase and opts.delaunay_guard else GUARD_NONE
     for cycle in range(1, opts.cycles + 1):
         t0 = time.perf_counter()
         smooth, n_flips, q_flips, optimized = _cycle(
-            state, movable, q_movable, opts, rng, guarded
+            state, movable, q_movable, opts, rng, guard
         )
-        if opts.quality_phase and not guarded and _worst(state) < in_min:
+        if opts.quality_phase and guard == GUARD_NONE and _worst(state) < in_min:
             # the Delaunay flips made slivers the repair could not remove (meshes
             # whose vertices are nearly all on the boundary): redo the cycle with
             # flips that never lower the local minimum, and keep them on
             _restore(state, last_good)
-            guarded = True
+            guard = GUARD_FLIPS
             smooth, n_flips, q_flips, optimized = _cycle(
-                state, movable, q_movable, opts, rng, guarded
+                state, movable, q_movable, opts, rng, guard
             )
         problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
@@ -387,6 +393,11 @@ def improve(
         key = _rank(in_min, record.rho_min, record.rho_mean)
         if key > best_key:
             best, best_key = _snapshot(state), key
+        elif key[0] == 0 and record.rho_mean > max(top_mean, best_mean(best_key)):
+            # worst tet below the input's, but the highest mean so far: the final
+            # phase may lift that tet and keep the mean (hard, interface-heavy
+            # meshes, where no cycle keeps the input's minimum)
+            top, top_mean = _snapshot(state), record.rho_mean
         if opts.tol > 0 and abs(record.rho_mean - prev_mean) < opts.tol:
             stop_reason = "converged"
             break
@@ -396,11 +407,21 @@ def improve(
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         _restore(state, best)
         _polish(state, q_movable, opts, in_min)
-        if (
-            _cheap_check(state, n_locked, n_flat)
-            or float(state.qualities("radius_ratio").min()) < in_min
-        ):
+        if not _final_ok(state, n_locked, n_flat, in_min):
             _restore(state, best)
+        if top is not None:
+            polished = _snapshot(state)
+            polished_mean = float(state.qualities("radius_ratio").mean())
+            _restore(state, top)
+            _polish(state, q_movable, opts, in_min)
+            if (
+                not _final_ok(state, n_locked, n_flat, in_min)
+                or float(state.qualities("radius_ratio").mean()) <= polished_mean
+            ):
+                _restore(state, polished)
+            else:
+                stop_reason += "; polished the best-mean cycle"
+            del polished, top
     final = order.mesh(mesh, state)
     rho_ids = METRIC_IDS["radius_ratio"]
     if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
@@ -456,16 +477,20 @@ def _cycle(
     q_movable: BoolArray,
     opts: ImproveOptions,
     rng: np.random.Generator,
-    guarded: bool,
+    guard: int,
 ) -> tuple[SmoothResult, int, int, int]:
-    """One cycle: smoothing, Delaunay flips, and the per-cycle sliver repair."""
+    """One cycle: smoothing, Delaunay flips, and the per-cycle sliver repair.
+
+    ``guard``: ``GUARD_FLIPS`` vetoes Delaunay flips that lower the local minimum.
+    """
+    min_quality = opts.smooth_guard if opts.quality_phase else None
     smooth = smooth_odt(
         state.points,
         state.tets,
         movable,
         mode=opts.mode,
         fallback=opts.fallback,
-        min_quality=opts.smooth_guard if opts.quality_phase else None,
+        min_quality=min_quality,
         rng=rng,
     )
     state.points = smooth.points
@@ -475,7 +500,7 @@ def _cycle(
             state.tets,
             state.locked,
             neighbors=state.neighbors,
-            guard_metric="radius_ratio" if guarded else None,
+            guard_metric="radius_ratio" if guard >= GUARD_FLIPS else None,
         )
     )
     q_flips = optimized = 0
@@ -583,12 +608,15 @@ def _polish(
     def stage(run: Callable[[], object], mean_cost: float, floor: float = 1.0) -> bool:
         saved = _snapshot(state)
         worst = float(state.qualities(opt_metric).min())
-        mean = float(state.qualities("radius_ratio").mean())
+        rho = state.qualities("radius_ratio")
+        # a state already below the input's worst tet may only climb
+        rho_floor = min(in_min, float(rho.min()))
+        mean = float(rho.mean())
         run()
         rho = state.qualities("radius_ratio")
         if (
             float(state.qualities(opt_metric).min()) < min(worst, floor) - MIN_SLACK
-            or float(rho.min()) < in_min
+            or float(rho.min()) < rho_floor
             or float(rho.mean()) < mean * (1.0 - mean_cost)
         ):
             _restore(state, saved)
@@ -694,6 +722,18 @@ def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
     """(inverted, flat) tets: negative volume, and volume under ``volume_floor``."""
     inverted, flat = inverted_and_flat(points, tets)
     return int(inverted), int(flat)
+
+
+def _final_ok(state: _State, n_locked: int, n_flat: int, in_min: float) -> bool:
+    """Whether a polished state may be returned: valid, worst tet >= the input's."""
+    return not _cheap_check(state, n_locked, n_flat) and (
+        float(state.qualities("radius_ratio").min()) >= in_min
+    )
+
+
+def best_mean(key: tuple[int, float]) -> float:
+    """The mean of a ranked state, ``-inf`` for one below the input's minimum."""
+    return key[1] if key[0] == 1 else -np.inf
 
 
 def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:
