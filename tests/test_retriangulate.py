@@ -488,6 +488,32 @@ def carved_two_regions(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return points[used], renumber[tets], regions
 
 
+@given(seed=st.integers(0, 2**32 - 1), floor=st.floats(0.05, 0.3))
+@SETTINGS
+def test_guard_floor_only_vetoes_flips_below_it(seed: int, floor: float) -> None:
+    # with a floor the guard lets a flip lower the local minimum as long as no
+    # new tet ends below min(worst tet replaced, floor): the mesh's worst tet
+    # stays at or above min(its old value, floor); a floor of 0 vetoes nothing
+    points, tets, regions = carved_two_regions(150, seed)
+    nbr = tet_neighbors(tets, len(points))
+    locked = locked_face_mask(tets, nbr, regions, np.zeros(0, np.int64), len(points))
+    moved = perturbed(
+        points, tets, interior(tets, len(points)), 0.03, np.random.default_rng(seed)
+    )
+    q_in = radius_ratio(moved[tets]).min()
+    soft = flip_to_delaunay(
+        moved, tets, locked, guard_metric="radius_ratio", guard_floor=floor
+    )
+    assert_valid(moved, tets, locked, soft)
+    assert radius_ratio(moved[soft.tets]).min() >= min(q_in, floor) - 1e-12
+    free = flip_to_delaunay(moved, tets, locked)
+    zero = flip_to_delaunay(
+        moved, tets, locked, guard_metric="radius_ratio", guard_floor=0.0
+    )
+    assert zero.n_flips == free.n_flips
+    assert tet_set(zero.tets) == tet_set(free.tets)
+
+
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(60, 250))
 @SETTINGS
 def test_nonconvex_two_region_mesh_keeps_interface(seed: int, n: int) -> None:

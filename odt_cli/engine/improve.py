@@ -102,9 +102,10 @@ class ImproveOptions:
     check_every_cycle : bool
         Run the full invariant check after every cycle, not only at the end.
     delaunay_guard : bool
-        Veto Delaunay flips that lower the local minimum quality from the first
-        cycle on (otherwise switched on only for a cycle whose slivers the repair
-        could not remove; never used by the paper's method alone).
+        Veto Delaunay flips that make a tet worse than both the worst one they
+        replace and the input's worst tet, from the first cycle on (otherwise
+        switched on only for a cycle whose slivers the repair could not remove;
+        never used by the paper's method alone).
     boundary : {"fixed", "slide"}
         ``"slide"`` lets the quality phase move boundary vertices within flat
         facets and along straight feature edges (see :mod:`boundary`); the
@@ -349,16 +350,17 @@ def improve(
     for cycle in range(1, opts.cycles + 1):
         t0 = time.perf_counter()
         smooth, n_flips, q_flips, optimized = _cycle(
-            state, movable, q_movable, opts, rng, guard
+            state, movable, q_movable, opts, rng, guard, in_min
         )
         if opts.quality_phase and guard == GUARD_NONE and _worst(state) < in_min:
             # the Delaunay flips made slivers the repair could not remove (meshes
             # whose vertices are nearly all on the boundary): redo the cycle with
-            # flips that never lower the local minimum, and keep them on
+            # flips that never make a tet worse than the input's worst (unless
+            # they replace one), and keep them on
             _restore(state, last_good)
             guard = GUARD_FLIPS
             smooth, n_flips, q_flips, optimized = _cycle(
-                state, movable, q_movable, opts, rng, guard
+                state, movable, q_movable, opts, rng, guard, in_min
             )
         problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
@@ -478,10 +480,15 @@ def _cycle(
     opts: ImproveOptions,
     rng: np.random.Generator,
     guard: int,
+    in_min: float,
 ) -> tuple[SmoothResult, int, int, int]:
     """One cycle: smoothing, Delaunay flips, and the per-cycle sliver repair.
 
-    ``guard``: ``GUARD_FLIPS`` vetoes Delaunay flips that lower the local minimum.
+    ``guard``: ``GUARD_FLIPS`` vetoes Delaunay flips that make a tet worse than
+    both the worst one they replace and ``in_min`` (the input's worst tet): the
+    flips stay free wherever they cannot lower the mesh's minimum below the
+    input's (a full veto of every locally worse flip measured 0.42 instead of
+    0.447 mean on knight_igl, 0.517 instead of 0.544 on screw_polyfem).
     """
     min_quality = opts.smooth_guard if opts.quality_phase else None
     smooth = smooth_odt(
@@ -501,6 +508,7 @@ def _cycle(
             state.locked,
             neighbors=state.neighbors,
             guard_metric="radius_ratio" if guard >= GUARD_FLIPS else None,
+            guard_floor=in_min,
         )
     )
     q_flips = optimized = 0

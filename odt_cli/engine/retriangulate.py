@@ -159,6 +159,7 @@ def flip_to_delaunay(
     neighbors: npt.ArrayLike | None = None,
     max_flips: int | None = None,
     guard_metric: str | None = None,
+    guard_floor: float = np.inf,
 ) -> FlipResult:
     """Flip unlocked faces until every one of them is locally Delaunay.
 
@@ -191,6 +192,10 @@ def flip_to_delaunay(
         lower (by this metric) than the worst tet it replaces, so the mesh's
         minimum quality never drops; the result is then only "as Delaunay as that
         allows".  Off by default.
+    guard_floor : float
+        With ``guard_metric``, veto only flips whose new tets score below
+        ``min(worst replaced tet, guard_floor)``: a flip may lower the local
+        minimum as long as it stays at or above ``guard_floor`` (default: never).
 
     Returns
     -------
@@ -238,7 +243,17 @@ def flip_to_delaunay(
     guard = -1 if guard_metric is None else METRICS.index(guard_metric)
     pts, t, nbr, lk, parent, alive, free, ctr = _allocate(*state)
     t, nbr, lk, parent, alive, counts = _delaunay_kernel(
-        pts, t, nbr, lk, parent, alive, free, ctr, int(max_flips), guard
+        pts,
+        t,
+        nbr,
+        lk,
+        parent,
+        alive,
+        free,
+        ctr,
+        int(max_flips),
+        guard,
+        float(guard_floor),
     )
     return _compact(t, nbr, lk, parent, alive, ctr[0], counts)
 
@@ -1161,6 +1176,7 @@ def _delaunay_kernel(
     ctr: IndexArray,
     max_flips: int,
     guard: int,
+    guard_floor: float,
 ) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
     """Joe's flip loop; ``guard`` >= 0 also vetoes flips lowering that metric."""
     counts = np.zeros(_N_KINDS, dtype=np.int64)
@@ -1273,7 +1289,8 @@ def _delaunay_kernel(
                 n_new = 0
         flipped = False
         if n_new > 0 and guard >= 0:
-            # never lower the minimum quality of the tets being replaced
+            # never lower the minimum quality of the tets being replaced (below
+            # guard_floor)
             q_old = np.inf
             for s in range(n_old):
                 r = old[s]
@@ -1287,7 +1304,7 @@ def _delaunay_kernel(
                 q = _quality(
                     points, guard, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
                 )
-                if q < q_old:
+                if q < min(q_old, guard_floor):
                     n_new = 0
                     break
         if n_new > 0 and _apply_flip(
