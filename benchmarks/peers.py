@@ -507,7 +507,12 @@ def run_tetgen(
 
 
 RUNNERS = {"gmsh": run_gmsh, "mmg": run_mmg, "tetgen": run_tetgen}
-DEFAULT_SUFFIX = {"gmsh": ".msh", "mmg": ".vtu", "tetgen": ".vtu"}
+DEFAULT_SUFFIX = {
+    "gmsh": ".msh",
+    "mmg": ".vtu",
+    "mmg-noinsert": ".vtu",
+    "tetgen": ".vtu",
+}
 
 
 # ---------------------------------------------------------------------------
@@ -794,7 +799,8 @@ def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
     Parameters
     ----------
     peer : str
-        Peer name (``gmsh``, ``mmg`` or ``tetgen``).
+        Peer name (``gmsh``, ``mmg`` or ``tetgen``); ``mmg-noinsert`` runs MMG
+        without vertex insertion or collapse (the same vertex count, as odt).
     in_path, out_path : Path
         Input and output mesh files.
 
@@ -803,13 +809,16 @@ def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
     ProcessStats
         Wall time, peak memory, exit code, reported run and log.
     """
+    base, _, variant = peer.partition("-")
     cmd = [
         sys.executable,
         str(Path(__file__).resolve()),
-        peer,
+        base,
         str(in_path),
         str(out_path),
     ]
+    if variant == "noinsert":
+        cmd.append("--noinsert")
     with tempfile.TemporaryFile(mode="w+") as log:
         start = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)

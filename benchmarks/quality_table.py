@@ -93,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run every configuration on every mesh and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("meshes", nargs="*", type=Path)
-    parser.add_argument("--peers", default="gmsh,mmg", help="comma list, '' for none")
+    parser.add_argument(
+        "--peers",
+        default="gmsh,mmg,mmg-noinsert",
+        help="comma list, '' for none (mmg-noinsert: MMG keeping the vertex count)",
+    )
     parser.add_argument(
         "--runs", default="paper-reject,paper,odt", help=f"comma list of {sorted(RUNS)}"
     )

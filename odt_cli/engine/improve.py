@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -240,10 +241,24 @@ class _State:
     neighbors: IndexArray
     parent: IndexArray  # into the tets of the input mesh
     slide: SlideConstraints | None = None
+    # metric -> (points, tets it was measured on, qualities); the arrays are only
+    # ever replaced, never changed in place, so identity tells a fresh value
+    _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
+        default_factory=dict, repr=False
+    )
 
     def qualities(self, metric: str) -> FloatArray:
-        """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names)."""
-        return tet_qualities(self.points, self.tets, METRIC_IDS[metric])
+        """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names).
+
+        Read-only, and measured once per state of the arrays.
+        """
+        hit = self._measured.get(metric)
+        if hit is not None and hit[0]() is self.points and hit[1]() is self.tets:
+            return hit[2]
+        q = tet_qualities(self.points, self.tets, METRIC_IDS[metric])
+        q.flags.writeable = False
+        self._measured[metric] = (weakref.ref(self.points), weakref.ref(self.tets), q)
+        return q
 
     def flipped(self, result: object) -> int:
         self.tets = result.tets  # type: ignore[attr-defined]
@@ -485,10 +500,12 @@ def _cycle(
     """One cycle: smoothing, Delaunay flips, and the per-cycle sliver repair.
 
     ``guard``: ``GUARD_FLIPS`` vetoes Delaunay flips that make a tet worse than
-    both the worst one they replace and ``in_min`` (the input's worst tet): the
-    flips stay free wherever they cannot lower the mesh's minimum below the
-    input's (a full veto of every locally worse flip measured 0.42 instead of
-    0.447 mean on knight_igl, 0.517 instead of 0.544 on screw_polyfem).
+    both the worst one they replace and the larger of ``in_min`` (the input's
+    worst tet) and the report's threshold: the flips stay free wherever they
+    cannot make a tet that low (a veto of every locally worse flip measured
+    0.42 instead of 0.447 mean on knight_igl, 0.517 instead of 0.531 on
+    screw_polyfem; the floor at the threshold keeps gargoyle_polyfem at 4 tets
+    below 0.01 where ``in_min`` alone left 28).
     """
     min_quality = opts.smooth_guard if opts.quality_phase else None
     smooth = smooth_odt(
@@ -508,7 +525,7 @@ def _cycle(
             state.locked,
             neighbors=state.neighbors,
             guard_metric="radius_ratio" if guard >= GUARD_FLIPS else None,
-            guard_floor=in_min,
+            guard_floor=max(in_min, opts.threshold),
         )
     )
     q_flips = optimized = 0
