@@ -104,7 +104,8 @@ class ImproveOptions:
         Run the full invariant check after every cycle, not only at the end.
     delaunay_guard : bool
         Veto Delaunay flips that make a tet worse than both the worst one they
-        replace and the input's worst tet, from the first cycle on (otherwise
+        replace and the larger of the input's worst tet and ``threshold``, from
+        the first cycle on (otherwise
         switched on only for a cycle whose slivers the repair could not remove;
         never used by the paper's method alone).
     boundary : {"fixed", "slide"}
