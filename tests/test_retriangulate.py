@@ -181,10 +181,16 @@ def min_sine(tp: np.ndarray) -> np.ndarray:
     return np.min(sines, axis=0) / np.sin(np.arccos(1.0 / 3.0))
 
 
+def min_sine_rho(tp: np.ndarray) -> np.ndarray:
+    """The smaller of the min sine and ``SINE_RHO_WEIGHT`` times the radius ratio."""
+    return np.minimum(min_sine(tp), rt.SINE_RHO_WEIGHT * radius_ratio(tp))
+
+
 REFERENCE = {
     "radius_ratio": radius_ratio,
     "mean_ratio": mean_ratio,
     "min_sine": min_sine,
+    "min_sine_rho": min_sine_rho,
 }
 
 
@@ -331,7 +337,7 @@ def test_unflippable_face_is_kept() -> None:
 @given(
     h=st.floats(0.05, 0.95),
     lower=st.floats(0.05, 0.95),
-    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    metric=st.sampled_from(sorted(REFERENCE)),
 )
 @SETTINGS
 def test_guard_vetoes_delaunay_flips_that_lower_quality(
@@ -611,7 +617,7 @@ def test_parent_points_to_itself_or_to_a_removed_tet() -> None:
 
 @given(
     seed=st.integers(0, 2**32 - 1),
-    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    metric=st.sampled_from(sorted(REFERENCE)),
 )
 @SETTINGS
 def test_kernel_metrics_match_definitions(seed: int, metric: str) -> None:
@@ -637,7 +643,7 @@ def test_regular_tet_scores_one() -> None:
     h=st.floats(0.05, 3.0),
     lower=st.floats(0.05, 3.0),
     start=st.sampled_from(["two", "three"]),
-    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    metric=st.sampled_from(sorted(REFERENCE)),
 )
 @SETTINGS
 def test_quality_picks_the_better_of_two_triangulations(
@@ -664,7 +670,7 @@ def test_quality_picks_the_better_of_two_triangulations(
 
 @given(
     seed=st.integers(0, 2**32 - 1),
-    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    metric=st.sampled_from(sorted(REFERENCE)),
     scale=st.sampled_from([0.0, 0.02, 0.05]),
 )
 @SETTINGS
@@ -698,7 +704,7 @@ def sliver_mesh(seed: int) -> tuple[np.ndarray, np.ndarray]:
     return points, oriented(points, Delaunay(points).simplices)
 
 
-@pytest.mark.parametrize("metric", ["radius_ratio", "mean_ratio", "min_sine"])
+@pytest.mark.parametrize("metric", sorted(REFERENCE))
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_quality_raises_the_minimum_on_slivers(metric: str, seed: int) -> None:
     points, tets = sliver_mesh(seed)
@@ -786,7 +792,7 @@ def test_sum_objective_respects_the_floor(floor: float | None, flips: int) -> No
     h=st.floats(0.05, 3.0),
     lower=st.floats(0.05, 3.0),
     start=st.sampled_from(["two", "three"]),
-    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    metric=st.sampled_from(sorted(REFERENCE)),
 )
 @SETTINGS
 def test_sum_objective_picks_the_better_mean(
@@ -812,7 +818,7 @@ def test_sum_objective_picks_the_better_mean(
 
 @given(
     seed=st.integers(0, 2**32 - 1),
-    metric=st.sampled_from(["radius_ratio", "mean_ratio", "min_sine"]),
+    metric=st.sampled_from(sorted(REFERENCE)),
     scale=st.sampled_from([0.0, 0.02, 0.05]),
     floor=st.sampled_from([None, 0.0, 0.2, 0.5]),
 )
@@ -849,7 +855,7 @@ def test_sum_objective_raises_the_mean_above_the_floor(
     np.testing.assert_array_equal(regions[inside], new_regions)
 
 
-@pytest.mark.parametrize("metric", ["radius_ratio", "mean_ratio", "min_sine"])
+@pytest.mark.parametrize("metric", sorted(REFERENCE))
 @pytest.mark.parametrize("seed", [0, 1])
 def test_sum_objective_after_min_keeps_the_minimum(metric: str, seed: int) -> None:
     points, tets = sliver_mesh(seed)

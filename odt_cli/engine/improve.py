@@ -45,7 +45,7 @@ from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, summarize
-from .retriangulate import flip_to_delaunay, flip_to_quality
+from .retriangulate import SINE_RHO_WEIGHT, flip_to_delaunay, flip_to_quality
 from .topology import locality_order
 
 logger = logging.getLogger(__name__)
@@ -193,6 +193,11 @@ SKIP_ABOVE = 0.5
 # The cycles' guard (see _cycle), switched on when a cycle leaves the worst tet
 # below the input's.
 GUARD_NONE, GUARD_FLIPS = 0, 1
+
+# Ascent steps per vertex and polish round: the first step wins nearly all of it
+# (cube, 57k tets: mean 0.8700 after 1 step, 0.8704 after 5, from 0.8665), and the
+# rounds alternate with flips, so 2 steps measured as good as 5 in 60 % of the time.
+POLISH_STEPS = 2
 
 # Tets below this radius ratio count as "bad" in the account of what remains.
 BAD_RHO = 0.1
@@ -611,8 +616,9 @@ DIHEDRAL_REPAIR = float(np.sin(np.radians(30.05)) / (2.0 * np.sqrt(2.0) / 3.0))
 DIHEDRAL_MEAN_COST = 0.004
 DIHEDRAL_FIRST_COST = 0.01  # before the polish rounds, which win most of it back
 DIHEDRAL_RHO_FLOOR = 0.4
-# The dihedral finish guards the radius ratio at this (where it was higher).
-DIHEDRAL_FINISH_RHO = 0.45
+# The dihedral finish guards the radius ratio at this (where it was higher); its
+# flips' measure trades the dihedral sine against the same floor.
+DIHEDRAL_FINISH_RHO = DIHEDRAL_REPAIR / SINE_RHO_WEIGHT
 
 
 def _polish(
@@ -683,15 +689,26 @@ def _dihedral_finish(state: _State, movable: BoolArray) -> None:
     The dihedral sine of their free vertices' stars is maximised with the radius
     ratio guarded at ``DIHEDRAL_FINISH_RHO`` (where it was higher): the combined
     measure of the earlier repairs stops where a star's worst radius ratio, not
-    the angle, is its minimum.  No flips: min-sine flips know no radius-ratio
-    floor.
+    the angle, is its minimum.  Flips first, maximising ``min_sine_rho`` (the
+    sine, unless the radius ratio falls below about 0.45).
     """
     target = DIHEDRAL_REPAIR
     for _ in range(2):
-        q = state.qualities("dihedral")
-        bad = q < target
+        bad = state.qualities("dihedral") < target
         if not bad.any():
             return
+        state.flipped(
+            flip_to_quality(
+                state.points,
+                state.tets,
+                state.locked,
+                neighbors=state.neighbors,
+                metric="min_sine_rho",
+                candidate_mask=bad,
+            )
+        )
+        q = state.qualities("dihedral")
+        bad = q < target
         vs = np.unique(state.tets[bad])
         vs = vs[movable[vs]]
         if len(vs) == 0:
@@ -723,6 +740,7 @@ def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> No
         state.tets,
         vs,
         metric=opt_metric,
+        max_steps=POLISH_STEPS,
         floor=floor,
         guard="dihedral",
         guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),

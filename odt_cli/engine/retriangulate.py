@@ -78,7 +78,13 @@ __all__ = [
 # boundary face, and the boundary is locked) but is reported for completeness.
 FLIP_KINDS = ("2-3", "3-2", "4-4", "2-2", "5-6", "6-8", "7-10")
 _N_KINDS = len(FLIP_KINDS)
-METRICS = ("radius_ratio", "mean_ratio", "min_sine")
+METRICS = ("radius_ratio", "mean_ratio", "min_sine", "min_sine_rho")
+
+# "min_sine_rho" is min(min_sine, SINE_RHO_WEIGHT * radius_ratio): a tet scores as
+# well as one whose smallest dihedral angle is 30 degrees only if its radius ratio
+# is at least 0.45 too, so maximising it raises small angles without trading the
+# radius ratio below that.
+SINE_RHO_WEIGHT = float(np.sin(np.radians(30.0)) / (2.0 * np.sqrt(2.0) / 3.0) / 0.45)
 # What flip_to_quality maximises: the minimum quality of the tets a flip touches,
 # or the mesh's mean quality (subject to a floor on the minimum).
 OBJECTIVES = ("min", "sum")
@@ -309,10 +315,12 @@ def flip_to_quality(
         As in :func:`flip_to_delaunay`.
     neighbors : (m, 4) int64, optional
         Computed when omitted.
-    metric : {"radius_ratio", "mean_ratio", "min_sine"}
+    metric : {"radius_ratio", "mean_ratio", "min_sine", "min_sine_rho"}
         ``3 r_in / R_circ``; ``12 (3 V)^(2/3) / sum(l^2)``; the smallest sine of
-        the six dihedral angles over ``2 sqrt(2) / 3``.  Each is 1 for the regular
-        tet, 0 for a flat one.  The objective (minimum or mean) is of this metric.
+        the six dihedral angles over ``2 sqrt(2) / 3``; the smaller of that and
+        ``SINE_RHO_WEIGHT`` times the radius ratio.  Each is 1 for the regular
+        tet (``min_sine_rho``: at least), 0 for a flat one.  The objective
+        (minimum or mean) is of this metric.
     min_gain : float
         Smallest improvement worth a flip: of the local minimum quality
         (``"min"``), or of ``sum(q - mu)``, i.e. ``M`` times the mesh mean
@@ -736,14 +744,17 @@ def _quality_xyz(
     area1 = 0.5 * np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)  # omits corner 1
     area2 = 0.5 * np.sqrt(cax * cax + cay * cay + caz * caz)  # omits corner 2
     area3 = 0.5 * np.sqrt(abx * abx + aby * aby + abz * abz)  # omits corner 3
-    if metric == 0:
+    rho = 0.0
+    if metric == 0 or metric == 3:
         nx = la * bcx + lb * cax + lc * abx
         ny = la * bcy + lb * cay + lc * aby
         nz = la * bcz + lb * caz + lc * abz
         denom = (area0 + area1 + area2 + area3) * np.sqrt(nx * nx + ny * ny + nz * nz)
         if denom <= 0.0:
             return 0.0
-        return 3.0 * det * abs(det) / denom
+        rho = 3.0 * det * abs(det) / denom
+        if metric == 0:
+            return rho
     vol = det / 6.0
     if metric == 1:
         l2 = la + lb + lc + lu + lv + lw
@@ -769,7 +780,10 @@ def _quality_xyz(
         if s < best:
             best = s
     best = best / (2.0 * np.sqrt(2.0) / 3.0)
-    return best if vol >= 0.0 else -best
+    best = best if vol >= 0.0 else -best
+    if metric == 3:
+        return min(best, SINE_RHO_WEIGHT * rho)
+    return best
 
 
 # --------------------------------------------------------------------------------
