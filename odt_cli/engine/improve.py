@@ -361,8 +361,6 @@ def improve(
     in_min = before.radius_ratio_min - MIN_SLACK
     best = _snapshot(state)
     best_key = _rank(in_min, before.radius_ratio_min, before.radius_ratio_mean)
-    top: _State | None = None  # the best mean among cycles below the input's min
-    top_mean = -np.inf
     history: list[CycleRecord] = []
     rolled_back: list[str] = []
     stop_reason = "cycles"
@@ -416,11 +414,6 @@ def improve(
         key = _rank(in_min, record.rho_min, record.rho_mean)
         if key > best_key:
             best, best_key = _snapshot(state), key
-        elif key[0] == 0 and record.rho_mean > max(top_mean, best_mean(best_key)):
-            # worst tet below the input's, but the highest mean so far: the final
-            # phase may lift that tet and keep the mean (hard, interface-heavy
-            # meshes, where no cycle keeps the input's minimum)
-            top, top_mean = _snapshot(state), record.rho_mean
         if opts.tol > 0 and abs(record.rho_mean - prev_mean) < opts.tol:
             stop_reason = "converged"
             break
@@ -432,19 +425,6 @@ def improve(
         _polish(state, q_movable, opts, in_min)
         if not _final_ok(state, n_locked, n_flat, in_min):
             _restore(state, best)
-        if top is not None:
-            polished = _snapshot(state)
-            polished_mean = float(state.qualities("radius_ratio").mean())
-            _restore(state, top)
-            _polish(state, q_movable, opts, in_min)
-            if (
-                not _final_ok(state, n_locked, n_flat, in_min)
-                or float(state.qualities("radius_ratio").mean()) <= polished_mean
-            ):
-                _restore(state, polished)
-            else:
-                stop_reason += "; polished the best-mean cycle"
-            del polished, top
     final = order.mesh(mesh, state)
     rho_ids = METRIC_IDS["radius_ratio"]
     if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
@@ -773,11 +753,6 @@ def _final_ok(state: _State, n_locked: int, n_flat: int, in_min: float) -> bool:
     return not _cheap_check(state, n_locked, n_flat) and (
         float(state.qualities("radius_ratio").min()) >= in_min
     )
-
-
-def best_mean(key: tuple[int, float]) -> float:
-    """The mean of a ranked state, ``-inf`` for one below the input's minimum."""
-    return key[1] if key[0] == 1 else -np.inf
 
 
 def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:
