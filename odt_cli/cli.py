@@ -912,6 +912,17 @@ def stats(
     **_env("BOUNDARY"),
 )
 @click.option(
+    "--slide-tolerance",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    metavar="DIST",
+    help="With --boundary slide: vertices of curved parts of the boundary may move "
+    "too, in their tangent plane and at most DIST (mesh units), so the boundary "
+    "moves by at most DIST (Hausdorff distance); its faces stay.",
+    **_env("SLIDE_TOLERANCE"),
+)
+@click.option(
     "--seed",
     type=int,
     default=0,
@@ -994,6 +1005,7 @@ def improve(
     quality_phase: bool,
     quality: str,
     boundary: str,
+    slide_tolerance: float,
     seed: int,
     threshold: float,
     json_path: str | None,
@@ -1027,6 +1039,7 @@ def improve(
       odt improve *.msh --out-dir better --scheduler tcp://head:8786 --csv runs.csv
     """
     from .engine.improve import ImproveOptions
+    from .errors import UsageError
 
     format_given = ctx.get_parameter_source("out_format") not in (
         click.core.ParameterSource.DEFAULT,
@@ -1043,6 +1056,8 @@ def improve(
         )
         if plot_path is not None:
             _require_plotting()
+        if slide_tolerance > 0 and boundary != "slide":
+            raise UsageError("--slide-tolerance needs --boundary slide")
         options = ImproveOptions(
             cycles=cycles,
             tol=tol,
@@ -1051,6 +1066,7 @@ def improve(
             quality_phase=quality_phase,
             quality=quality,
             boundary=boundary,
+            slide_tolerance=slide_tolerance,
             seed=seed,
             threshold=threshold,
         )

@@ -23,7 +23,7 @@ from .engine.quality import (
 if TYPE_CHECKING:
     from rich.console import Console
 
-SCHEMA = 1
+SCHEMA = 2  # 2: improve reports gained boundary_shift
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -160,6 +160,7 @@ def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, An
         "stop_reason": result.stop_reason,
         "rolled_back": list(result.rolled_back),
         "bad": result.bad.as_dict() if result.bad is not None else None,
+        "boundary_shift": result.boundary_shift,
         "cycles": [record.as_dict() for record in result.history],
     }
 

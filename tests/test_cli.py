@@ -154,6 +154,11 @@ def test_improve_refuses_own_input_and_bad_output(small_msh, tmp_path):
     assert result.exit_code == 2 and "use one of" in result.stderr
     result = invoke("improve", str(small_msh), str(tmp_path / "no" / "dir.vtu"))
     assert result.exit_code == 2 and "does not exist" in result.stderr
+    out = tmp_path / "slid.vtu"
+    result = invoke("improve", str(small_msh), str(out), "--slide-tolerance", "0.1")
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "Error: --slide-tolerance needs --boundary slide"
+    assert not out.exists()
     assert small_msh.read_bytes() == before
 
 

@@ -486,7 +486,7 @@ def test_api_meshio_in_meshio_out():
     assert set(better.cell_data) >= {"radius_ratio", "min_dihedral"}
     before, after = odt_cli.stats(mesh), odt_cli.stats(better)
     assert after["radius_ratio"]["min"] >= before["radius_ratio"]["min"]
-    assert before["schema"] == 1 and before["tets"] == len(tets)
+    assert before["schema"] == 2 and before["tets"] == len(tets)
     with pytest.raises(TypeError):
         odt_cli.improve(mesh, odt_cli.ImproveOptions(), cycles=1)
 

@@ -7,6 +7,15 @@ material interfaces, embedded surfaces) stays.  As long as every tet of its star
 stays positive, a sliding vertex keeps the boundary triangles around it inside
 the same planar polygon, so the domain, its boundary faces (as vertex triples) and
 every volume are unchanged.
+
+With a tolerance ``tol > 0`` a vertex of a curved part of the boundary (no
+feature edge at it: its faces' normals within ``FEATURE_ANGLE`` of each other
+across every edge) may also move, in its tangent plane and never farther than
+``tol`` from where it was.  The boundary faces keep their vertex triples, so each
+point ``sum l_i x_i'`` of a moved face lies within ``max |x_i' - x_i| <= tol`` of
+the point ``sum l_i x_i`` of the same face before: the Hausdorff distance between
+the old and new boundary is at most ``tol`` (and each volume changes by at most
+``tol`` times its boundary area).
 """
 
 from __future__ import annotations
@@ -23,18 +32,30 @@ BoolArray = npt.NDArray[np.bool_]
 
 # Faces count as coplanar, and edges as collinear, within this angle (radians).
 ANGLE_TOL = 1e-6
+# Boundary edges whose faces' normals differ by more are features: with a
+# tolerance, curved-surface vertices slide, vertices on a feature stay.
+FEATURE_ANGLE = float(np.radians(30.0))
 
 
 def slide_constraints(
-    mesh: TetMesh, *, angle_tol: float = ANGLE_TOL
+    mesh: TetMesh, *, angle_tol: float = ANGLE_TOL, tolerance: float = 0.0
 ) -> SlideConstraints:
-    """Classify the boundary vertices of ``mesh`` as planar, linear or fixed.
+    """Classify the boundary vertices of ``mesh`` as planar, linear, curved or fixed.
+
+    Parameters
+    ----------
+    mesh : TetMesh
+    angle_tol : float
+        Radians within which faces count as coplanar and edges as collinear.
+    tolerance : float
+        Distance a curved-surface vertex may move (0: curved vertices stay).
 
     Returns
     -------
     SlideConstraints
         ``mode`` 1 (plane, ``direction`` = unit normal), 2 (line, ``direction`` =
-        unit tangent), 0 for every other vertex (interior ones included: the
+        unit tangent), 3 (curved, ``direction`` = unit vertex normal, ``cap`` =
+        ``tolerance``), 0 for every other vertex (interior ones included: the
         caller decides which vertices move at all).
     """
     n = mesh.n_points
@@ -42,8 +63,10 @@ def slide_constraints(
     faces = mesh.boundary_faces
     mode = np.zeros(n, dtype=np.int8)
     direction = np.zeros((n, 3))
+    anchor = np.array(mesh.points, dtype=np.float64)
+    cap = np.full(n, np.inf)
     if len(faces) == 0:
-        return SlideConstraints(mode, direction)
+        return SlideConstraints(mode, direction, anchor, cap)
     p = mesh.points
     raw = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
     length = np.linalg.norm(raw, axis=1)
@@ -114,7 +137,21 @@ def slide_constraints(
         tangent = (p[b] - p[a])[ok]
         mode[line_v] = 2
         direction[line_v] = tangent / np.linalg.norm(tangent, axis=1, keepdims=True)
-    return SlideConstraints(mode, direction)
+    if tolerance > 0:
+        # curved: on the boundary, free to slide, at no feature edge
+        sharp = ~manifold | (
+            np.einsum("ij,ij->i", normals[f1], normals[f2]) < np.cos(FEATURE_ANGLE)
+        )
+        at_feature = np.zeros(n, dtype=bool)
+        at_feature[uniq[sharp].reshape(-1)] = True
+        vn = np.zeros((n, 3))
+        np.add.at(vn, inc_v, raw[inc_f])  # area-weighted vertex normals
+        length_v = np.linalg.norm(vn, axis=1)
+        curved = on_boundary & ~pinned & (mode == 0) & ~at_feature & (length_v > 0)
+        mode[curved] = 3
+        direction[curved] = vn[curved] / length_v[curved, None]
+        cap[curved] = tolerance
+    return SlideConstraints(mode, direction, anchor, cap)
 
 
 def slide_violations(
@@ -135,6 +172,7 @@ def slide_violations(
     off = np.zeros(len(d))
     plane = moved & (slide.mode == 1)
     line = moved & (slide.mode == 2)
+    curved = moved & (slide.mode == 3)
     off[plane] = np.abs(np.einsum("ij,ij->i", d[plane], slide.direction[plane]))
     off[line] = np.linalg.norm(np.cross(d[line], slide.direction[line]), axis=1)
     problems = []
@@ -145,5 +183,10 @@ def slide_violations(
     if strayed.any():
         problems.append(
             f"{int(strayed.sum())} sliding vertices left their plane or line"
+        )
+    far = curved & (np.linalg.norm(d, axis=1) > slide.cap * (1.0 + rtol))
+    if far.any():
+        problems.append(
+            f"{int(far.sum())} curved-surface vertices moved farther than the tolerance"
         )
     return problems

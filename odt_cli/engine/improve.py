@@ -112,6 +112,11 @@ class ImproveOptions:
         ``"slide"`` lets the quality phase move boundary vertices within flat
         facets and along straight feature edges (see :mod:`boundary`); the
         geometry and the boundary faces stay the same.
+    slide_tolerance : float
+        With ``boundary="slide"``, vertices of curved parts of the boundary may
+        also move, in their tangent plane and at most this far (in the mesh's
+        units): the boundary moves by at most this (Hausdorff distance), its faces
+        stay the same (0: curved vertices stay).
     smooth_guard : float, optional
         Refuse ODT moves that leave a star's minimum radius ratio below both its
         old value and this (``None``: every legal move, as the paper does).
@@ -133,6 +138,7 @@ class ImproveOptions:
     check_every_cycle: bool = False
     delaunay_guard: bool = False
     boundary: str = "fixed"
+    slide_tolerance: float = 0.0
     smooth_guard: float | None = None
 
     def __post_init__(self) -> None:
@@ -140,6 +146,12 @@ class ImproveOptions:
             raise ValueError(
                 f"boundary must be 'fixed' or 'slide', got {self.boundary!r}"
             )
+        if not (np.isfinite(self.slide_tolerance) and self.slide_tolerance >= 0):
+            raise ValueError(
+                f"slide_tolerance must be finite and >= 0, got {self.slide_tolerance}"
+            )
+        if self.slide_tolerance > 0 and self.boundary != "slide":
+            raise ValueError("slide_tolerance needs boundary='slide'")
         if self.quality not in QUALITY_CHOICES:
             raise ValueError(
                 f"quality must be one of {sorted(QUALITY_CHOICES)}, "
@@ -235,6 +247,9 @@ class ImproveResult:
     seconds: float = 0.0
     rolled_back: list[str] = field(default_factory=list)
     bad: BadTets | None = None
+    # the farthest any constrained vertex moved (0 unless --boundary slide): a
+    # bound on the Hausdorff distance between the input's boundary and the output's
+    boundary_shift: float = 0.0
 
 
 @dataclass
@@ -343,12 +358,12 @@ def improve(
     before = summarize(mesh, threshold=opts.threshold)
     order = _WorkOrder.of(mesh)
     movable = mesh.free_vertex_mask[order.perm]
-    slide = slide_constraints(mesh) if opts.boundary == "slide" else None
-    work_slide = (
-        SlideConstraints(slide.mode[order.perm], slide.direction[order.perm])
-        if slide is not None
+    slide = (
+        slide_constraints(mesh, tolerance=opts.slide_tolerance)
+        if opts.boundary == "slide"
         else None
     )
+    work_slide = slide.permuted(order.perm) if slide is not None else None
     # the quality phase may also move the boundary vertices that can slide
     q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
     state = order.state(mesh, work_slide)
@@ -445,7 +460,9 @@ def improve(
         logger.error("invariants violated, returning the input: %s", problems)
         final = mesh
     after = summarize(final, threshold=opts.threshold)
-    bad = bad_tets(final, ~mesh.free_vertex_mask)
+    fixed = ~mesh.free_vertex_mask
+    bad = bad_tets(final, fixed)
+    shift = np.linalg.norm(final.points[fixed] - mesh.points[fixed], axis=1)
     return ImproveResult(
         mesh=final,
         before=before,
@@ -455,6 +472,7 @@ def improve(
         seconds=time.perf_counter() - start,
         rolled_back=rolled_back,
         bad=bad,
+        boundary_shift=float(shift.max()) if len(shift) else 0.0,
     )
 
 

@@ -40,6 +40,22 @@ def volumes_and_flat(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, 
     return vol, flat
 
 
+def _sliding_allowance(mesh: TetMesh, slide: SlideConstraints | None) -> float:
+    """Largest volume change curved-surface sliding allows: tolerance x area."""
+    if slide is None or not np.isfinite(slide.cap).any():
+        return 0.0
+    tol = float(slide.cap[np.isfinite(slide.cap)].max())
+    f = mesh.boundary_faces
+    p = mesh.points
+    area = (
+        0.5
+        * np.linalg.norm(
+            np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]), axis=1
+        ).sum()
+    )
+    return tol * float(area)
+
+
 def violations(
     before: TetMesh,
     after: TetMesh,
@@ -53,7 +69,8 @@ def violations(
     or embedded faces) not moved, or with ``slide`` moved only within their plane
     or along their line; no inverted tet and no more flat tets than
     before; every constrained face of ``before`` still a face, with the same
-    number of constrained faces; total and per-region volume within ``rtol``;
+    number of constrained faces; total and per-region volume within ``rtol``
+    (plus the tolerance times the boundary area where curved vertices slide);
     every face used by at most two tets.
 
     Returns
@@ -87,12 +104,17 @@ def violations(
         added = int(np.count_nonzero(~np.isin(ka, kb)))
         problems.append(f"constrained faces changed: {lost} lost, {added} new")
     total_b, total_a = np.abs(vol_before).sum(), np.abs(vol_after).sum()
-    if abs(total_a - total_b) > rtol * total_b:
+    # curved-surface sliding moves the boundary by at most the tolerance: each
+    # volume may change by up to that times the boundary's area
+    allowance = _sliding_allowance(before, slide)
+    if abs(total_a - total_b) > rtol * total_b + allowance:
         problems.append(f"total volume changed: {total_b:.12g} -> {total_a:.12g}")
     n_reg = int(max(before.regions.max(), after.regions.max())) + 1
     reg_b = np.bincount(before.regions, weights=np.abs(vol_before), minlength=n_reg)
     reg_a = np.bincount(after.regions, weights=np.abs(vol_after), minlength=n_reg)
-    bad = np.abs(reg_a - reg_b) > rtol * np.maximum(reg_b, total_b * 1e-12)
+    bad = np.abs(reg_a - reg_b) > (
+        rtol * np.maximum(reg_b, total_b * 1e-12) + allowance
+    )
     if bad.any():
         problems.append(f"volume of regions {np.flatnonzero(bad).tolist()[:5]} changed")
     return problems

@@ -45,22 +45,55 @@ class SlideConstraints:
     """How boundary vertices may move under ``--boundary slide``.
 
     ``mode[v]``: 0 moves freely (interior), 1 slides in the plane of unit normal
-    ``direction[v]``, 2 slides along the line of unit direction ``direction[v]``.
+    ``direction[v]``, 2 slides along the line of unit direction ``direction[v]``,
+    3 (a curved surface, only with a tolerance) moves in the tangent plane of unit
+    normal ``direction[v]`` but never farther than ``cap[v]`` from ``anchor[v]``
+    (its input position).  ``cap`` is ``inf`` for every other vertex.
     """
 
     mode: npt.NDArray[np.int8]
     direction: FloatArray
+    anchor: FloatArray
+    cap: FloatArray
+
+    def permuted(self, perm: npt.NDArray[np.int64]) -> SlideConstraints:
+        """The constraints of a renumbered mesh (``perm[i]``: old index of ``i``)."""
+        return SlideConstraints(
+            self.mode[perm], self.direction[perm], self.anchor[perm], self.cap[perm]
+        )
 
 
 def _slide_arrays(
     slide: SlideConstraints | None, n: int
-) -> tuple[npt.NDArray[np.int8], FloatArray]:
+) -> tuple[npt.NDArray[np.int8], FloatArray, FloatArray, FloatArray]:
     if slide is None:
-        return np.zeros(n, dtype=np.int8), np.zeros((n, 3))
+        return (
+            np.zeros(n, dtype=np.int8),
+            np.zeros((n, 3)),
+            np.zeros((n, 3)),
+            np.full(n, np.inf),
+        )
     return (
         np.ascontiguousarray(slide.mode, dtype=np.int8),
         np.ascontiguousarray(slide.direction, dtype=np.float64),
+        np.ascontiguousarray(slide.anchor, dtype=np.float64),
+        np.ascontiguousarray(slide.cap, dtype=np.float64),
     )
+
+
+@numba.njit(cache=True, inline="always")
+def _within_cap(
+    anchor: np.ndarray, cap: np.ndarray, v: int, x: np.ndarray
+) -> bool:  # pragma: no cover - compiled
+    """Whether ``x`` lies within ``cap[v]`` of ``anchor[v]``."""
+    if cap[v] == np.inf:
+        return True
+    d = (
+        (x[0] - anchor[v, 0]) ** 2
+        + (x[1] - anchor[v, 1]) ** 2
+        + (x[2] - anchor[v, 2]) ** 2
+    )
+    return d <= cap[v] * cap[v]
 
 
 @dataclass(frozen=True)
@@ -75,8 +108,9 @@ class OptimizeResult:
 def _project(
     mode: int, d: np.ndarray, x: float, y: float, z: float
 ) -> tuple[float, float, float]:  # pragma: no cover - compiled
-    """Project a step on what a vertex may do: 0 any, 1 plane of normal d, 2 line d."""
-    if mode == 1:
+    """Project a step on what a vertex may do: 0 any, 1 and 3 the plane of normal
+    d, 2 the line d."""
+    if mode == 1 or mode == 3:
         s = x * d[0] + y * d[1] + z * d[2]
         return x - s * d[0], y - s * d[1], z - s * d[2]
     if mode == 2:
@@ -158,6 +192,8 @@ def _optimize_vertex(
     guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
+    slide_anchor: np.ndarray,
+    slide_cap: np.ndarray,
     qual: np.ndarray,
     grads: np.ndarray,
 ) -> bool:  # pragma: no cover - compiled
@@ -247,12 +283,16 @@ def _optimize_vertex(
             xt[1] = x[1] + trial * z1
             xt[2] = x[2] + trial * z2
             qn = _star_min(points, tets, indices, start, stop, v, xt, metric, qual)
-            if qn > q0 + 1e-12 and (
-                guard < 0
-                or _star_min(
-                    points, tets, indices, start, stop, v, xt, guard, grads[:, 0]
+            if (
+                qn > q0 + 1e-12
+                and _within_cap(slide_anchor, slide_cap, v, xt)
+                and (
+                    guard < 0
+                    or _star_min(
+                        points, tets, indices, start, stop, v, xt, guard, grads[:, 0]
+                    )
+                    >= guard_limit
                 )
-                >= guard_limit
             ):
                 x[:] = xt
                 q0 = qn
@@ -285,6 +325,8 @@ def _optimize_kernel(
     guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
+    slide_anchor: np.ndarray,
+    slide_cap: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """Optimise colour class after colour class; within a class no two vertices
     share a tet, so they move in parallel without seeing each other."""
@@ -309,6 +351,8 @@ def _optimize_kernel(
                 guard_floor,
                 slide_mode,
                 slide_dir,
+                slide_anchor,
+                slide_cap,
                 qual,
                 grads,
             )
@@ -430,6 +474,10 @@ def _mean_kernel(
     floor: float,
     guard: int,
     guard_floor: float,
+    slide_mode: np.ndarray,
+    slide_dir: np.ndarray,
+    slide_anchor: np.ndarray,
+    slide_cap: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """Gradient ascent of the star's total quality under two floors.
 
@@ -465,6 +513,7 @@ def _mean_kernel(
                     points, tets, indices, start, stop, v, xt, metric, guard, False
                 )
                 g[c] = (sp - s0) / fd
+            g[0], g[1], g[2] = _project(slide_mode[v], slide_dir[v], g[0], g[1], g[2])
             norm = np.sqrt(g[0] ** 2 + g[1] ** 2 + g[2] ** 2)
             if norm * scale < 1e-9:
                 break
@@ -476,7 +525,12 @@ def _mean_kernel(
                 sn, wn, gn = _star_sum(
                     points, tets, indices, start, stop, v, xt, metric, guard, True
                 )
-                if sn > s0 + 1e-12 and wn >= limit and gn >= guard_limit:
+                if (
+                    sn > s0 + 1e-12
+                    and wn >= limit
+                    and gn >= guard_limit
+                    and _within_cap(slide_anchor, slide_cap, v, xt)
+                ):
                     x[:] = xt
                     s0 = sn
                     accepted = True
@@ -504,6 +558,8 @@ def _polish_vertex(
     guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
+    slide_anchor: np.ndarray,
+    slide_cap: np.ndarray,
     link: np.ndarray,
 ) -> bool:  # pragma: no cover - compiled
     """One vertex of the polish: the radius-ratio case of ``_mean_kernel``, with
@@ -579,7 +635,11 @@ def _polish_vertex(
                     q = -1.0
                 new_total += q
                 new_worst = min(new_worst, q)
-            ok = new_total > total + 1e-12 and new_worst >= limit
+            ok = (
+                new_total > total + 1e-12
+                and new_worst >= limit
+                and _within_cap(slide_anchor, slide_cap, v, xt)
+            )
             if ok:
                 for j in range(n):
                     sn = corner_min_sine(
@@ -625,6 +685,8 @@ def _polish_rho_kernel(
     guard_floor: float,
     slide_mode: np.ndarray,
     slide_dir: np.ndarray,
+    slide_anchor: np.ndarray,
+    slide_cap: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """Polish colour class after colour class; within a class no two vertices share
     a tet, so they move in parallel without seeing each other."""
@@ -647,6 +709,8 @@ def _polish_rho_kernel(
                 guard_floor,
                 slide_mode,
                 slide_dir,
+                slide_anchor,
+                slide_cap,
                 link,
             )
     return int(moved.sum())
@@ -721,5 +785,6 @@ def smooth_mean_quality(
         floor,
         METRIC_IDS[guard],
         guard_floor,
+        *_slide_arrays(slide, len(pts)),
     )
     return OptimizeResult(pts, int(moved))
