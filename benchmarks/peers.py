@@ -674,7 +674,7 @@ def _face_table(
     return faces, owners
 
 
-def _surface_faces(mesh: TetMesh) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def surface_faces(mesh: TetMesh) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Boundary faces and material-interface faces of a tetrahedral mesh.
 
     Parameters
@@ -745,8 +745,8 @@ def surface_check(
         ``boundary_vertices_moved`` (input boundary vertices not found at the
         same position in the result).
     """
-    ref_bnd, ref_ifc = _surface_faces(reference)
-    res_bnd, res_ifc = _surface_faces(result)
+    ref_bnd, ref_ifc = surface_faces(reference)
+    res_bnd, res_ifc = surface_faces(result)
     ref_bnd_set = _faces_as_coordinates(reference.points, ref_bnd, decimals)
     res_bnd_set = _faces_as_coordinates(result.points, res_bnd, decimals)
     ref_ifc_set = _faces_as_coordinates(reference.points, ref_ifc, decimals)

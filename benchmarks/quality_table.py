@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
@@ -36,7 +38,25 @@ RUNS: dict[str, list[str]] = {
     "paper": ["--no-quality-phase"],
     "odt": [],
     "odt-slide": ["--boundary", "slide"],
+    # curved surfaces too, within 5 % of the mean boundary edge (see run_args)
+    "odt-curved": ["--boundary", "slide"],
 }
+CURVED_FRACTION = 0.05
+
+
+def run_args(name: str, ref: Any) -> list[str]:
+    """The ``odt improve`` flags of a run on mesh ``ref`` (``peers.read_tet_mesh``).
+
+    ``odt-curved`` adds ``--slide-tolerance`` at ``CURVED_FRACTION`` of the mean
+    edge of the input's boundary faces, so the table means the same on any scale.
+    """
+    args = list(RUNS[name])
+    if name == "odt-curved":
+        faces, _ = peers.surface_faces(ref)
+        p = ref.points
+        edge = np.linalg.norm(p[faces[:, 0]] - p[faces[:, 1]], axis=1).mean()
+        args += ["--slide-tolerance", f"{CURVED_FRACTION * edge:.6g}"]
+    return args
 
 
 def default_inputs() -> list[Path]:
@@ -120,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             _print(raw, header=len(rows) == 1)
             for name in ns.runs.split(","):
                 out = out_dir / f"{in_path.stem}.{name}.vtu"
-                res = run_odt(RUNS[name], in_path, out)
+                res = run_odt(run_args(name, ref), in_path, out)
                 row: dict[str, Any] = {"mesh": in_path.name, "run": name}
                 if "error" in res:
                     row["error"] = res["error"]
