@@ -191,3 +191,20 @@ def test_curved_slide_keeps_the_boundary_within_the_tolerance():
     fixed = improve(mesh, ImproveOptions(cycles=3))
     assert run.after.radius_ratio_min >= fixed.after.radius_ratio_min - 1e-12
     assert run.after.radius_ratio_min >= run.before.radius_ratio_min
+
+
+def test_slide_holds_for_every_quality_measure():
+    # the polish of measures other than the radius ratio (its generic kernel)
+    # keeps sliding vertices in their planes too: the run is not rolled back
+    mesh = TetMesh.from_arrays(*random_cube(400, seed=47))
+    for quality in ("mean-ratio", "dihedral"):
+        run = improve(mesh, ImproveOptions(cycles=2, boundary="slide", quality=quality))
+        assert run.rolled_back == [], quality
+        assert "returned the input" not in run.stop_reason
+        boundary_v = ~mesh.free_vertex_mask
+        out = run.mesh
+        assert ((out.points != mesh.points).any(axis=1) & boundary_v).any()
+        assert np.array_equal(
+            on_cube_faces(out.points[boundary_v]),
+            on_cube_faces(mesh.points[boundary_v]),
+        )
