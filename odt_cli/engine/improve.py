@@ -210,6 +210,9 @@ GUARD_NONE, GUARD_FLIPS = 0, 1
 # (cube, 57k tets: mean 0.8700 after 1 step, 0.8704 after 5, from 0.8665), and the
 # rounds alternate with flips, so 2 steps measured as good as 5 in 60 % of the time.
 POLISH_STEPS = 2
+# A polish round's mean flips are skipped once the previous round's flipped
+# fewer than this fraction of the tets (cube, 57k tets: 487, 30, 10, 6 flips).
+POLISH_FLIP_SKIP = 0.002
 
 # Tets below this radius ratio count as "bad" in the account of what remains.
 BAD_RHO = 0.1
@@ -666,8 +669,11 @@ def _polish(
         DIHEDRAL_FIRST_COST,
         DIHEDRAL_RHO_FLOOR,
     )
+    flips = [state.tets.shape[0]]  # the last round's mean flips (first: run them)
     for _ in range(opts.polish_rounds):
-        if not stage(lambda: _polish_round(state, movable, opts), 0.0):
+        if not stage(
+            lambda: flips.append(_polish_round(state, movable, opts, flips[-1])), 0.0
+        ):
             break
     # the mean flips guard the radius ratio, not the dihedral angles: repair the
     # angles again where that is cheap (on meshes whose bad angles sit at a fixed
@@ -725,8 +731,15 @@ def _dihedral_finish(state: _State, movable: BoolArray) -> None:
         ).points
 
 
-def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> None:
-    """Raise each star's total quality, then flip for the mean, under floors."""
+def _polish_round(
+    state: _State, movable: BoolArray, opts: ImproveOptions, last_flips: int
+) -> int:
+    """Raise each star's total quality, then flip for the mean, under floors.
+
+    The flip pass is skipped when the last round's flipped fewer than
+    ``POLISH_FLIP_SKIP`` of the tets: after the first round it finds a few dozen
+    flips in 50k tets and costs a whole pass.  Returns the flips made.
+    """
     flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
     q = state.qualities(opt_metric)
     star_min = np.full(len(state.points), np.inf)
@@ -745,9 +758,11 @@ def _polish_round(state: _State, movable: BoolArray, opts: ImproveOptions) -> No
         slide=state.slide,
     )
     state.points = res.points
+    if last_flips < POLISH_FLIP_SKIP * len(state.tets):
+        return 0
     # flips that raise the mean (a min-objective flip can lower it: 2-3 flips
     # add tets), never below the floors
-    state.flipped(
+    return state.flipped(
         flip_to_quality(
             state.points,
             state.tets,
