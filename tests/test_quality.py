@@ -141,22 +141,39 @@ def test_compiled_measures_match_numpy(tets):
     # the compiled one-pass kernel that `summarize` uses in the engine against the
     # numpy reference measures, on random tets of both orientations (some flat)
     from odt_cli.engine.kernels import tet_measures
+    from odt_cli.engine.quality import numpy_measure_columns
 
     # plus a collapsed tet and tets with a repeated corner (volume exactly 0)
     tp = np.concatenate([tets, np.zeros((1, 4, 3)), tets[:, [0, 1, 2, 0]]])
     points = tp.reshape(-1, 3)
     idx = np.arange(len(points)).reshape(-1, 4)
     got = tet_measures(points, idx)
+    ref = numpy_measure_columns(tp)
+    # the numpy path's columns are this module's measures, column by column
     dih = dihedral_angles(tp)
-    ref = np.column_stack(
-        [
-            6.0 * signed_volumes(tp),
-            radius_ratios(tp),
-            dih.min(axis=1),
-            dih.max(axis=1),
-            mean_ratios(tp),
-            odt_energies(tp),
-        ]
-    )
+    assert np.array_equal(ref[:, 0], 6.0 * signed_volumes(tp))
+    assert np.array_equal(ref[:, 1], radius_ratios(tp))
+    assert np.array_equal(ref[:, 2], dih.min(axis=1))
+    assert np.array_equal(ref[:, 3], dih.max(axis=1))
+    assert np.array_equal(ref[:, 4], mean_ratios(tp))
+    assert np.array_equal(ref[:, 5], odt_energies(tp))
     scale = np.abs(ref).max(axis=0) + 1e-300
     assert np.all(np.abs(got - ref) <= 1e-9 * scale + 1e-12)
+
+
+def test_stats_measures_do_not_load_numba():
+    # `odt stats` must stay quick in a cold process: its summary takes the numpy
+    # path and never imports numba (about 0.5 s to load)
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from odt_cli.engine.mesh import TetMesh\n"
+        "from odt_cli.engine.quality import summarize\n"
+        "p = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])\n"
+        "s = summarize(TetMesh.from_arrays(p, np.array([[0, 1, 2, 3]])))\n"
+        "assert abs(s.volume - 1 / 6) < 1e-15, s.volume\n"
+        "assert 'numba' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -228,16 +228,21 @@ def tet_measure_columns(points: FloatArray, tets: npt.NDArray[np.int64]) -> Floa
             np.ascontiguousarray(points, dtype=np.float64),
             np.ascontiguousarray(tets, dtype=np.int64),
         )
-    tp = points[tets]
-    dih = dihedral_angles(tp)
+    return numpy_measure_columns(points[tets])
+
+
+def numpy_measure_columns(tet_points: FloatArray) -> FloatArray:
+    """:func:`tet_measure_columns` by this module's numpy measures: the path of
+    ``odt stats`` while numba is not loaded, and the compiled kernel's reference."""
+    dih = dihedral_angles(tet_points)
     return np.column_stack(
         [
-            6.0 * signed_volumes(tp),
-            radius_ratios(tp),
+            6.0 * signed_volumes(tet_points),
+            radius_ratios(tet_points),
             dih.min(axis=1),
             dih.max(axis=1),
-            mean_ratios(tp),
-            odt_energies(tp),
+            mean_ratios(tet_points),
+            odt_energies(tet_points),
         ]
     )
 
