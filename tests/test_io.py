@@ -117,3 +117,28 @@ def test_write_errors_leave_nothing(tmp_path):
     with pytest.raises(MeshWriteError, match="use one of"):
         write_mesh(mesh, tmp_path / "out.xyz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_region_ids_are_the_distinct_tag_tuples():
+    # independent: the rows of the stacked tag arrays, numbered in lexicographic
+    # order by np.unique(axis=0); float arrays and arrays with too many values
+    # (not tags) are ignored
+    from odt_cli.io import region_ids
+
+    rng = np.random.default_rng(7)
+    m = 5000
+    tags = {
+        "gmsh:physical": rng.integers(1, 6, m),
+        "gmsh:geometrical": rng.integers(100, 104, m),
+        "mat": rng.integers(-3, 3, m).astype(np.int32),
+        "ids": np.arange(m) * 7,  # 5,000 values: still at most MAX_REGION_TAGS
+        "weight": rng.random(m),
+    }
+    got = region_ids(tags)
+    cols = [
+        np.unique(v, return_inverse=True)[1] for k, v in tags.items() if k != "weight"
+    ]
+    _, expect = np.unique(np.stack(cols, axis=1), axis=0, return_inverse=True)
+    assert np.array_equal(got, expect.reshape(-1))
+    many = {"ids": np.arange(20_000)}
+    assert region_ids(many) is None

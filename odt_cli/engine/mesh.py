@@ -324,21 +324,23 @@ def _check_manifold(sorted_tets: IndexArray, n_points: int) -> None:
         keys = topology.face_keys(faces, n_points)
     except ValueError as err:  # too many points for exact face keys
         raise InvalidMeshError(f"the mesh is too large: {err}") from None
-    opposite = sorted_tets.reshape(-1)  # local face k omits local vertex k
-    order = np.lexsort((opposite, keys))
-    k, o = keys[order], opposite[order]
-    same = k[1:] == k[:-1]
-    # two tets sharing a face are the same tet when the vertex opposite it matches
-    twin = same & (o[1:] == o[:-1])
-    dup = int(np.count_nonzero(twin) // 4)
+    # two tets are the same tet when they share the face opposite their first
+    # (smallest) vertex and that vertex: one lexsort over the m tets
+    k0, c0 = keys[0::4], sorted_tets[:, 0]
+    by_tet = np.lexsort((c0, k0))
+    twin = (k0[by_tet[1:]] == k0[by_tet[:-1]]) & (c0[by_tet[1:]] == c0[by_tet[:-1]])
+    dup = int(np.count_nonzero(twin))
     if dup:
         i = int(np.argmax(twin))
-        a, b = sorted(int(x) // 4 for x in order[i : i + 2])
+        a, b = sorted((int(by_tet[i]), int(by_tet[i + 1])))
         raise InvalidMeshError(
             f"found {_plural(dup, 'tet')} listed more than once (same four "
             f"vertices; first: tets {a} and {b} = {sorted_tets[a].tolist()}); "
             "remove the duplicates"
         )
+    order = np.argsort(keys)  # any order: only runs of equal keys matter
+    k = keys[order]
+    same = k[1:] == k[:-1]
     over_mask = same[1:] & same[:-1]  # three tets in a row on one face
     over = int(np.unique(k[2:][over_mask]).size)
     if over:
