@@ -1388,7 +1388,8 @@ def _run_notes(result: Any) -> dict[str, str]:
         notes[f"tets below {b.threshold:g}"] = (
             f"{b.count}, of which {b.locked} locked (all four vertices on the "
             f"boundary, an interface or an embedded surface; {b.locked_two_faces} "
-            "with two constrained faces)"
+            f"with two constrained faces) and {b.face_bound} on a constrained "
+            f"face so poor that no apex over it reaches {b.threshold:g}"
         )
     if result.rolled_back:
         notes["rolled back"] = "; ".join(result.rolled_back)

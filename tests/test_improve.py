@@ -183,3 +183,31 @@ def test_work_order_round_trip_and_locality():
     assert np.array_equal(back.cell_data["tag"], np.arange(mesh.n_tets))
     spread = np.ptp(mesh.tets, axis=1).mean()
     assert np.ptp(state.tets, axis=1).mean() < 0.5 * spread
+
+
+def test_bad_tet_account_names_the_face_bound_ones():
+    # the L-shape sample has needle boundary triangles (angles under 1 degree):
+    # the tets on them stay bad, and the account says why, checked here by an
+    # independent grid search of the best apex over each constrained face
+    from odt_cli.io import read_mesh
+
+    from .conftest import SAMPLES
+    from .test_quality import grid_best_apex
+
+    mesh = read_mesh(SAMPLES / "lshape_poor.msh")
+    run = improve(mesh, ImproveOptions(cycles=3))
+    out = run.mesh
+    rho = radius_ratio_by_solve(out.points[out.tets])
+    bad = np.flatnonzero(rho < run.bad.threshold)
+    assert run.bad.count == len(bad) > 0
+    faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    expect = 0
+    for t in bad:
+        ceilings = [
+            grid_best_apex(out.points[out.tets[t, faces[k]]])
+            for k in np.flatnonzero(out.locked_faces[t])
+        ]
+        # the grid is a lower bound of the best apex: a clear margin either way
+        assert all(c < 0.08 or c > 0.12 for c in ceilings)
+        expect += any(c < 0.08 for c in ceilings)
+    assert run.bad.face_bound == expect > 0

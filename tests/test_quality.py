@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -177,3 +178,50 @@ def test_stats_measures_do_not_load_numba():
         "assert 'numba' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def grid_best_apex(tri: np.ndarray, k: int = 25) -> float:
+    """Best radius ratio over a grid of apex positions (independent, numpy)."""
+    a, b, c = tri
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n)
+    e1 = (b - a) / np.linalg.norm(b - a)
+    e2 = np.cross(n, e1)
+    size = max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b))
+    cen = tri.mean(axis=0)
+    s = np.linspace(-1.0, 1.0, k) * size
+    h = np.linspace(0.02, 1.5, k) * size
+    u, v, w = np.meshgrid(s, s, h, indexing="ij")
+    apex = cen + u.reshape(-1, 1) * e1 + v.reshape(-1, 1) * e2 + w.reshape(-1, 1) * n
+    tp = np.concatenate(
+        [np.repeat(tri[None], len(apex), axis=0), apex[:, None]], axis=1
+    )
+    return float(radius_ratios(tp).max())
+
+
+@settings(derandomize=True, deadline=None, max_examples=25)
+@given(tri=arrays(np.float64, (3, 3), elements=st.floats(-5, 5, width=64)))
+def test_best_apex_matches_a_grid_search(tri):
+    from odt_cli.engine.kernels import face_rho_bounds
+
+    area = np.linalg.norm(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
+    if area < 1e-3:
+        return  # degenerate triangles: the grid cannot resolve them
+    got = face_rho_bounds(tri, np.array([[0, 1, 2]]))[0]
+    assert got <= 1.0 + 1e-12
+    # the ascent finds at least what a 25^3 grid finds, up to the grid's spacing
+    assert got >= grid_best_apex(tri) - 2e-3
+
+
+def test_best_apex_of_known_triangles():
+    from odt_cli.engine.kernels import face_rho_bounds
+
+    eq = np.array([[0, 0, 0], [1, 0, 0], [0.5, np.sqrt(3) / 2, 0]])
+    a = np.radians(0.5)
+    needle = np.array([[0, 0, 0], [1, 0, 0], [np.cos(a), np.sin(a), 0]])
+    got = face_rho_bounds(
+        np.concatenate([eq, needle]), np.array([[0, 1, 2], [3, 4, 5]])
+    )
+    assert got[0] == pytest.approx(1.0, abs=1e-9)  # the regular tet
+    assert got[1] < 0.05  # nothing on a 0.5-degree needle is any good
+    assert got[1] >= grid_best_apex(needle) - 1e-3

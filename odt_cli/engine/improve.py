@@ -40,13 +40,13 @@ import numpy.typing as npt
 
 from .boundary import slide_constraints
 from .invariants import violations
-from .kernels import METRIC_IDS, inverted_and_flat, tet_qualities
+from .kernels import METRIC_IDS, face_rho_bounds, inverted_and_flat, tet_qualities
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, summarize
 from .retriangulate import SINE_RHO_WEIGHT, flip_to_delaunay, flip_to_quality
-from .topology import locality_order
+from .topology import TET_FACES, locality_order
 
 logger = logging.getLogger(__name__)
 
@@ -225,13 +225,17 @@ class BadTets:
     ``locked`` counts bad tets whose four vertices are all constrained (on the
     boundary, an interface or an embedded surface): smoothing cannot move them,
     and when two of their faces are constrained no flip can remove them either
-    (``locked_two_faces``) without changing the boundary.
+    (``locked_two_faces``) without changing the boundary.  ``face_bound`` counts
+    bad tets on a constrained face so poor that no apex over it reaches the
+    threshold (``kernels.best_apex_radius_ratio``): while that face stays,
+    nothing can make such a tet good.
     """
 
     threshold: float
     count: int
     locked: int
     locked_two_faces: int
+    face_bound: int = 0
 
     def as_dict(self) -> dict[str, object]:
         """Return the ``bad`` object of the ``--json`` report."""
@@ -487,11 +491,18 @@ def bad_tets(
     bad = rho < threshold
     locked = bad & fixed_mask[mesh.tets].all(axis=1)
     two = locked & (mesh.locked_faces.sum(axis=1) >= 2)
+    t, k = np.nonzero(mesh.locked_faces & bad[:, None])
+    bound = np.zeros(len(rho), dtype=bool)
+    if len(t):
+        faces = np.ascontiguousarray(mesh.tets[t[:, None], TET_FACES[k]])
+        ceiling = face_rho_bounds(np.ascontiguousarray(mesh.points), faces)
+        bound[t[ceiling < threshold]] = True
     return BadTets(
         threshold=threshold,
         count=int(bad.sum()),
         locked=int(locked.sum()),
         locked_two_faces=int(two.sum()),
+        face_bound=int(bound.sum()),
     )
 
 

@@ -399,3 +399,73 @@ def tet_measures(
         out[t, 4] = abs(corner_mean_ratio(p[0], p[1], p[2], p[3]))
         out[t, 5] = abs(vol6) / 6.0 * l2 / 20.0
     return out
+
+
+@numba.njit(cache=True)
+def best_apex_radius_ratio(
+    pa: np.ndarray, pb: np.ndarray, pc: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """The largest radius ratio any apex gives over the triangle (pa, pb, pc).
+
+    Gradient ascent (the analytic gradient of :func:`rho_and_gradient`) from
+    several heights above the centroid, on the side where (x, pa, pb, pc) is
+    positive (the mirror apex gives the same ratio); the best end point.  A
+    lower bound of the true maximum, tight to the ascent's tolerance.
+    """
+    ux, uy, uz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
+    vx, vy, vz = pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]
+    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    area2 = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if area2 <= 0.0:
+        return 0.0
+    nx, ny, nz = nx / area2, ny / area2, nz / area2
+    # D = (pa - x) . ((pb - x) x (pc - x)) = -((x - pa) . n) |n|: apex below n
+    scale = np.sqrt(max(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz))
+    cx = (pa[0] + pb[0] + pc[0]) / 3.0
+    cy = (pa[1] + pb[1] + pc[1]) / 3.0
+    cz = (pa[2] + pb[2] + pc[2]) / 3.0
+    x = np.empty(3)
+    xt = np.empty(3)
+    g = np.empty(3)
+    gt = np.empty(3)
+    best = 0.0
+    for h in (0.2, 0.5, 0.8, 1.5):
+        x[0], x[1], x[2] = cx - h * scale * nx, cy - h * scale * ny, cz - h * scale * nz
+        q = rho_and_gradient(x, pa, pb, pc, g)
+        if q <= 0.0:
+            continue
+        step = 0.1 * scale
+        for _ in range(200):
+            norm = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+            if norm * scale < 1e-12:
+                break
+            accepted = False
+            while step > 1e-9 * scale:
+                for k in range(3):
+                    xt[k] = x[k] + step * g[k] / norm
+                qt = rho_and_gradient(xt, pa, pb, pc, gt)
+                if qt > q:
+                    x[:] = xt
+                    g[:] = gt
+                    q = qt
+                    accepted = True
+                    step *= 1.5
+                    break
+                step *= 0.5
+            if not accepted:
+                break
+        best = max(best, q)
+    return best
+
+
+@numba.njit(cache=True, parallel=True)
+def face_rho_bounds(
+    points: np.ndarray, faces: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """:func:`best_apex_radius_ratio` of each triangle ``faces[i]``."""
+    out = np.empty(len(faces))
+    for i in numba.prange(len(faces)):
+        out[i] = best_apex_radius_ratio(
+            points[faces[i, 0]], points[faces[i, 1]], points[faces[i, 2]]
+        )
+    return out
