@@ -71,6 +71,7 @@ def test_slide_keeps_the_geometry_and_beats_fixed():
     assert (vol > 0).all()
     assert np.isclose(vol.sum(), 1.0, rtol=1e-9)
     assert slide_run.rolled_back == []
+    assert slide_run.boundary_shift == 0.0  # flat facets and edges: geometry exact
     assert slide_run.after.radius_ratio_mean > fixed_run.after.radius_ratio_mean
     assert slide_run.after.radius_ratio_min >= slide_run.before.radius_ratio_min
 

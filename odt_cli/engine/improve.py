@@ -254,8 +254,9 @@ class ImproveResult:
     seconds: float = 0.0
     rolled_back: list[str] = field(default_factory=list)
     bad: BadTets | None = None
-    # the farthest any constrained vertex moved (0 unless --boundary slide): a
+    # the farthest a curved-surface vertex moved (0 without --slide-tolerance): a
     # bound on the Hausdorff distance between the input's boundary and the output's
+    # (flat-facet and crease sliding keep the geometry exactly)
     boundary_shift: float = 0.0
 
 
@@ -469,7 +470,10 @@ def improve(
     after = summarize(final, threshold=opts.threshold)
     fixed = ~mesh.free_vertex_mask
     bad = bad_tets(final, fixed)
-    shift = np.linalg.norm(final.points[fixed] - mesh.points[fixed], axis=1)
+    # flat-facet and crease sliding keep the geometry exactly: only curved-surface
+    # vertices move the boundary, by at most their displacement
+    curved = slide.mode == 3 if slide is not None else np.zeros(len(fixed), bool)
+    shift = np.linalg.norm(final.points[curved] - mesh.points[curved], axis=1)
     return ImproveResult(
         mesh=final,
         before=before,
