@@ -520,6 +520,32 @@ def test_guard_floor_only_vetoes_flips_below_it(seed: int, floor: float) -> None
     assert tet_set(zero.tets) == tet_set(free.tets)
 
 
+@given(seed=st.integers(0, 2**32 - 1), floor=st.floats(0.2, 0.6))
+@SETTINGS
+def test_quality_flip_guard_keeps_the_second_measure(seed: int, floor: float) -> None:
+    # mean-raising flips that must not make a dihedral sine worse than
+    # min(worst tet replaced, floor): so the mesh's worst sine stays at or above
+    # min(its old value, floor), while the mean radius ratio still rises
+    points, tets, regions = carved_two_regions(150, seed)
+    nbr = tet_neighbors(tets, len(points))
+    locked = locked_face_mask(tets, nbr, regions, np.zeros(0, np.int64), len(points))
+    moved = perturbed(
+        points, tets, interior(tets, len(points)), 0.03, np.random.default_rng(seed)
+    )
+    s_in = min_sine(moved[tets]).min()
+    result = flip_to_quality(
+        moved,
+        tets,
+        locked,
+        objective="sum",
+        guard_metric="min_sine",
+        guard_floor=floor,
+    )
+    assert_valid(moved, tets, locked, result)
+    assert min_sine(moved[result.tets]).min() >= min(s_in, floor) - 1e-12
+    assert radius_ratio(moved[result.tets]).mean() >= radius_ratio(moved[tets]).mean()
+
+
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(60, 250))
 @SETTINGS
 def test_nonconvex_two_region_mesh_keeps_interface(seed: int, n: int) -> None:
@@ -1126,6 +1152,7 @@ def test_bad_input_is_rejected(kwargs: dict[str, object], match: str) -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        ({"guard_metric": "volume"}, "guard_metric must be None"),
         ({"metric": "volume"}, "metric must be one of"),
         ({"min_gain": -1.0}, "min_gain"),
         ({"candidate_mask": np.ones(3, bool)}, "candidate_mask"),

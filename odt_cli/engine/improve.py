@@ -761,6 +761,9 @@ def _polish_round(
     np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
     vs = np.flatnonzero(movable & (star_min < opts.polish_below))
     floor = max(float(q.min()), opts.worst_floor)
+    # neither the moves nor the flips make a dihedral angle worse than 30 degrees
+    # (or the worst there is, if higher)
+    dihedral_floor = max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR)
     res = smooth_mean_quality(
         state.points,
         state.tets,
@@ -769,7 +772,7 @@ def _polish_round(
         max_steps=POLISH_STEPS,
         floor=floor,
         guard="dihedral",
-        guard_floor=max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR),
+        guard_floor=dihedral_floor,
         slide=state.slide,
     )
     state.points = res.points
@@ -786,6 +789,8 @@ def _polish_round(
             metric=flip_metric,
             objective="sum",
             floor=floor,
+            guard_metric="min_sine",
+            guard_floor=dihedral_floor,
         )
     )
 

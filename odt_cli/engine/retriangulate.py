@@ -278,6 +278,8 @@ def flip_to_quality(
     objective: str = "min",
     floor: float | None = None,
     skip_above: float | None = None,
+    guard_metric: str | None = None,
+    guard_floor: float = np.inf,
 ) -> FlipResult:
     """Flip wherever that raises the minimum (or the mean) quality.
 
@@ -377,6 +379,10 @@ def flip_to_quality(
             raise ValueError(f"floor must be finite, got {floor}")
     if skip_above is not None and not np.isfinite(skip_above):
         raise ValueError(f"skip_above must be finite, got {skip_above}")
+    if guard_metric is not None and guard_metric not in METRICS:
+        raise ValueError(
+            f"guard_metric must be None or one of {METRICS}, got {guard_metric!r}"
+        )
     state = _prepare(points, tets, locked, neighbors)
     m = state[1].shape[0]
     if max_flips is None:
@@ -410,6 +416,8 @@ def flip_to_quality(
         np.inf if skip_above is None else float(skip_above),
         int(max_passes),
         int(max_flips),
+        -1 if guard_metric is None else METRICS.index(guard_metric),
+        float(guard_floor),
     )
     return _compact(t, nbr, lk, parent, alive, ctr[0], counts)
 
@@ -1496,6 +1504,8 @@ def _quality_kernel(
     skip_above: float,
     max_passes: int,
     max_flips: int,
+    guard: int,
+    guard_floor: float,
 ) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
     """Quality flips; ``objective`` indexes :data:`OBJECTIVES`.
 
@@ -1555,6 +1565,8 @@ def _quality_kernel(
                 min_gain,
                 floor,
                 max_flips,
+                guard,
+                guard_floor,
             )
             if t >= ctr[0] or n_flips >= max_flips:
                 break
@@ -1573,6 +1585,32 @@ def _quality_kernel(
             cand[s] = nxt[s]
             nxt[s] = False
     return tets, nbr, lk, parent, alive, counts
+
+
+@numba.njit(cache=True)
+def _guard_holds(
+    points: FloatArray,
+    tets: IndexArray,
+    old: IndexArray,
+    n_old: int,
+    newv: IndexArray,
+    n_new: int,
+    guard: int,
+    guard_floor: float,
+) -> bool:
+    """Whether every new tet scores at least ``min(worst old tet, guard_floor)``
+    in measure ``guard``."""
+    lo = guard_floor
+    for s in range(n_old):
+        r = old[s]
+        lo = min(
+            lo, _quality(points, guard, tets[r, 0], tets[r, 1], tets[r, 2], tets[r, 3])
+        )
+    for s in range(n_new):
+        q = _quality(points, guard, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3])
+        if q < lo:
+            return False
+    return True
 
 
 @numba.njit(cache=True)
@@ -1598,8 +1636,13 @@ def _quality_sweep(
     min_gain: float,
     floor: float,
     max_flips: int,
+    guard: int,
+    guard_floor: float,
 ) -> tuple[int, int, float, int]:
     """Visit the starting tets from ``t`` on, flipping where the objective gains.
+
+    With ``guard >= 0`` a flip is also refused when a new tet scores below
+    ``min(worst replaced tet, guard_floor)`` in that measure.
 
     Each visit tries the tet's 4 faces (2-3) and then its 6 edges (edge
     removal), in that order.  ``total`` and ``count`` (the mesh's total quality
@@ -1728,6 +1771,10 @@ def _quality_sweep(
                     old[s] = ring_t[s]
                 n_old = n
                 kind = _kind_of_ring(n)
+            if guard >= 0 and not _guard_holds(
+                points, tets, old, n_old, newv, n_new, guard, guard_floor
+            ):
+                continue
             if _apply_flip(
                 old,
                 n_old,
