@@ -18,9 +18,11 @@ paper and attacks the worst tets, which ODT + Delaunay is blind to:
    minimum quality of their stars (:func:`optimize_vertices`), then quality flips
    again on what changed.
 
-After the last cycle the quality phase polishes: a few rounds of smoothing that
-raise each star's total quality without lowering its minimum, worst-tet
-optimisation and quality flips.  Every cycle is checked (no inverted tet, locked
+After the last cycle the final phase: the worst tets (quality flips over every
+tet, optimisation of their vertices), their dihedral angles (up to 30 degrees,
+the radius ratio guarded), rounds of polish (each star's total radius ratio, then
+flips for the mean) that lower neither the worst tet nor the smallest dihedral
+angle, and a last dihedral repair.  Every cycle is checked (no inverted tet, locked
 faces kept); the full invariant check of :mod:`invariants` runs at the end (and
 after every cycle with ``check_every_cycle``), and a mesh that fails is never
 returned: the last valid one is.  Progress goes to an ``on_cycle`` callback;
@@ -647,9 +649,9 @@ def _polish(
     the worst radius ratio below the input's, and costs the mean at most its
     allowance (none for the polish rounds, ``DIHEDRAL_MEAN_COST`` for the dihedral
     repairs); otherwise it is undone.  The polish rounds never lower the
-    minimum quality nor the minimum dihedral sine (their floors are the current
-    minima), so they run last: optimising the worst tets' stars after them would
-    trade mean for a minimum that is already there.
+    minimum quality nor the minimum dihedral sine (their moves and their flips
+    are held at the current minima, or 30 degrees): what the repairs won stays,
+    and the last dihedral repair and finish only catch what the first left.
     """
     flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
 
