@@ -763,9 +763,12 @@ def _polish_round(
     np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
     vs = np.flatnonzero(movable & (star_min < opts.polish_below))
     floor = max(float(q.min()), opts.worst_floor)
-    # neither the moves nor the flips make a dihedral angle worse than 30 degrees
-    # (or the worst there is, if higher)
-    dihedral_floor = max(float(state.qualities("dihedral").min()), DIHEDRAL_REPAIR)
+    # the moves make no dihedral angle worse than 30 degrees (or the worst there
+    # is, if higher); the flips none worse than the worst there is: where the
+    # repairs left angles below 30 degrees (locked slivers), a 30-degree veto on
+    # every new tet cost real meshes up to 0.008 of mean (dinosaur_polyfem)
+    smallest = float(state.qualities("dihedral").min())
+    dihedral_floor = max(smallest, DIHEDRAL_REPAIR)
     res = smooth_mean_quality(
         state.points,
         state.tets,
@@ -792,7 +795,7 @@ def _polish_round(
             objective="sum",
             floor=floor,
             guard_metric="min_sine",
-            guard_floor=dihedral_floor,
+            guard_floor=smallest,
         )
     )
 
