@@ -494,18 +494,25 @@ def carved_two_regions(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return points[used], renumber[tets], regions
 
 
-@given(seed=st.integers(0, 2**32 - 1), floor=st.floats(0.05, 0.3))
-@SETTINGS
-def test_guard_floor_only_vetoes_flips_below_it(seed: int, floor: float) -> None:
-    # with a floor the guard lets a flip lower the local minimum as long as no
-    # new tet ends below min(worst tet replaced, floor): the mesh's worst tet
-    # stays at or above min(its old value, floor); a floor of 0 vetoes nothing
+def moved_two_regions(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A carved two-region mesh with its free points moved off Delaunay, and its
+    locked faces: (points, tets, locked)."""
     points, tets, regions = carved_two_regions(150, seed)
     nbr = tet_neighbors(tets, len(points))
     locked = locked_face_mask(tets, nbr, regions, np.zeros(0, np.int64), len(points))
     moved = perturbed(
         points, tets, interior(tets, len(points)), 0.03, np.random.default_rng(seed)
     )
+    return moved, tets, locked
+
+
+@given(seed=st.integers(0, 2**32 - 1), floor=st.floats(0.05, 0.3))
+@SETTINGS
+def test_guard_floor_only_vetoes_flips_below_it(seed: int, floor: float) -> None:
+    # with a floor the guard lets a flip lower the local minimum as long as no
+    # new tet ends below min(worst tet replaced, floor): the mesh's worst tet
+    # stays at or above min(its old value, floor); a floor of 0 vetoes nothing
+    moved, tets, locked = moved_two_regions(seed)
     q_in = radius_ratio(moved[tets]).min()
     soft = flip_to_delaunay(
         moved, tets, locked, guard_metric="radius_ratio", guard_floor=floor
@@ -526,12 +533,7 @@ def test_quality_flip_guard_keeps_the_second_measure(seed: int, floor: float) ->
     # mean-raising flips that must not make a dihedral sine worse than
     # min(worst tet replaced, floor): so the mesh's worst sine stays at or above
     # min(its old value, floor), while the mean radius ratio still rises
-    points, tets, regions = carved_two_regions(150, seed)
-    nbr = tet_neighbors(tets, len(points))
-    locked = locked_face_mask(tets, nbr, regions, np.zeros(0, np.int64), len(points))
-    moved = perturbed(
-        points, tets, interior(tets, len(points)), 0.03, np.random.default_rng(seed)
-    )
+    moved, tets, locked = moved_two_regions(seed)
     s_in = min_sine(moved[tets]).min()
     result = flip_to_quality(
         moved,
