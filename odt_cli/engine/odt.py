@@ -384,7 +384,9 @@ def smooth_odt(
         return SmoothResult(pts, 0, 0, 0, 0, 0)
     indptr, indices = vertex_tets(tets, len(pts))
     if mode == "sweep":
-        class_ptr, class_idx = color_class_arrays(tets, len(pts), vertex_idx)
+        class_ptr, class_idx = color_class_arrays(
+            tets, len(pts), vertex_idx, (indptr, indices)
+        )
         outcome = np.empty(len(class_idx), dtype=np.int8)
         _sweep_kernel(
             pts,
@@ -403,7 +405,7 @@ def smooth_odt(
         totals[4] = np.count_nonzero(outcome == _GUARDED)
         if len(illegal_idx) and fallback == "chaos-bfgs":
             # illegal vertices may be neighbours: place one colour class at a time
-            for batch in color_classes(tets, len(pts), illegal_idx):
+            for batch in color_classes(tets, len(pts), illegal_idx, (indptr, indices)):
                 pts, placed = _place_by_fallback(
                     pts, tets, indptr, indices, batch, min_quality, gen
                 )

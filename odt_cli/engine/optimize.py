@@ -414,7 +414,9 @@ def optimize_vertices(
         return OptimizeResult(pts, 0)
     tets64 = np.ascontiguousarray(tets, dtype=np.int64)
     indptr, indices = vertex_tets(tets64, len(pts))
-    class_ptr, class_idx = color_class_arrays(tets64, len(pts), vertex_idx)
+    class_ptr, class_idx = color_class_arrays(
+        tets64, len(pts), vertex_idx, (indptr, indices)
+    )
     moved = _optimize_kernel(
         pts,
         tets64,
@@ -760,7 +762,9 @@ def smooth_mean_quality(
     indptr, indices = vertex_tets(tets, len(pts))
     if metric == "radius_ratio" and guard == "dihedral":
         tets64 = np.ascontiguousarray(tets, dtype=np.int64)
-        class_ptr, class_idx = color_class_arrays(tets64, len(pts), vertex_idx)
+        class_ptr, class_idx = color_class_arrays(
+            tets64, len(pts), vertex_idx, (indptr, indices)
+        )
         moved = _polish_rho_kernel(
             pts,
             tets64,

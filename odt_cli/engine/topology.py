@@ -132,28 +132,38 @@ def locked_face_mask(
     return locked
 
 
-def color_classes(
-    tets: IndexArray, n_points: int, vertex_idx: IndexArray
-) -> list[IndexArray]:
-    """Split ``vertex_idx`` into classes of which no two members share a tet."""
-    indptr, indices = vertex_tets(tets, n_points)
+def color_class_arrays(
+    tets: IndexArray,
+    n_points: int,
+    vertex_idx: IndexArray,
+    stars: tuple[IndexArray, IndexArray] | None = None,
+) -> tuple[IndexArray, IndexArray]:
+    """Colour classes of ``vertex_idx`` as a CSR pair ``(class_ptr, class_idx)``.
+
+    No two vertices of a class share a tet (greedy colouring in the given
+    order); each class keeps that order.  ``stars`` is the :func:`vertex_tets`
+    pair of ``tets`` when the caller has it already.
+    """
+    indptr, indices = stars if stars is not None else vertex_tets(tets, n_points)
     from .kernels import greedy_colors  # numba: engine only
 
-    colors = greedy_colors(indptr, indices, tets, vertex_idx.astype(np.int64), n_points)
-    c = colors[vertex_idx]
-    order = np.argsort(c, kind="stable")
-    splits = np.flatnonzero(np.diff(c[order])) + 1
-    return [vertex_idx[o] for o in np.split(order, splits)]
+    vs = np.asarray(vertex_idx, dtype=np.int64)
+    c = greedy_colors(indptr, indices, tets, vs, n_points)[vs]
+    # greedy colours are 0..k with none skipped
+    class_ptr = np.zeros(int(c.max(initial=-1)) + 2, dtype=np.int64)
+    np.cumsum(np.bincount(c, minlength=len(class_ptr) - 1), out=class_ptr[1:])
+    return class_ptr, vs[np.argsort(c, kind="stable")]
 
 
-def color_class_arrays(
-    tets: IndexArray, n_points: int, vertex_idx: IndexArray
-) -> tuple[IndexArray, IndexArray]:
-    """:func:`color_classes` as a CSR pair ``(class_ptr, class_idx)`` for kernels."""
-    classes = color_classes(tets, n_points, np.asarray(vertex_idx, dtype=np.int64))
-    class_ptr = np.zeros(len(classes) + 1, dtype=np.int64)
-    np.cumsum([len(c) for c in classes], out=class_ptr[1:])
-    return class_ptr, np.concatenate(classes).astype(np.int64)
+def color_classes(
+    tets: IndexArray,
+    n_points: int,
+    vertex_idx: IndexArray,
+    stars: tuple[IndexArray, IndexArray] | None = None,
+) -> list[IndexArray]:
+    """Split ``vertex_idx`` into classes of which no two members share a tet."""
+    class_ptr, class_idx = color_class_arrays(tets, n_points, vertex_idx, stars)
+    return np.split(class_idx, class_ptr[1:-1])
 
 
 def _spread_bits(q: npt.NDArray[np.uint64]) -> npt.NDArray[np.uint64]:
