@@ -835,6 +835,45 @@ def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
     return ProcessStats(wall, usage.ru_maxrss / 1024.0, proc.returncode, run, text)
 
 
+def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str, Any]:
+    """One whole ``odt improve IN OUT --quiet --json ... ARGS`` process.
+
+    Returns ``{"wall_seconds", "peak_rss_mb", "report"}`` (the JSON report), or
+    ``{"error": ...}`` with the end of its stderr when it fails.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "report.json"
+        cmd = [
+            sys.executable,
+            "-m",
+            "odt_cli",
+            "improve",
+            str(in_path),
+            str(out_path),
+            "--quiet",
+            "--json",
+            str(report),
+            *args,
+        ]
+        with tempfile.TemporaryFile(mode="w+") as log:
+            start = time.perf_counter()
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
+            # wait4 gives the resource usage of exactly this child
+            _, status, usage = os.wait4(proc.pid, 0)
+            wall = time.perf_counter() - start
+            log.seek(0)
+            err = log.read()
+        code = os.waitstatus_to_exitcode(status)
+        if code != 0:
+            return {"error": f"exit {code}: {err.strip()[-200:]}"}
+        data = json.loads(report.read_text())
+    return {
+        "wall_seconds": wall,
+        "peak_rss_mb": usage.ru_maxrss / 1024.0,
+        "report": data,
+    }
+
+
 def compare(
     inputs: list[Path], peers: list[str], out_dir: Path
 ) -> list[dict[str, Any]]:

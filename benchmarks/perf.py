@@ -16,12 +16,8 @@ tet, and the quality each tool reached.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -31,35 +27,6 @@ sys.path.insert(0, str(HERE))
 import peers  # noqa: E402
 
 DEFAULT = ["cube.msh", "cube_200k.msh", "cube_445k.msh", "cube_1m.msh"]
-
-
-def run_odt(in_path: Path, out_path: Path, cycles: int) -> dict[str, Any]:
-    """One whole ``odt improve`` process: wall seconds, peak RSS, its report."""
-    with tempfile.TemporaryDirectory() as tmp:
-        report = Path(tmp) / "r.json"
-        cmd = [
-            sys.executable,
-            "-m",
-            "odt_cli",
-            "improve",
-            str(in_path),
-            str(out_path),
-            "--quiet",
-            "--cycles",
-            str(cycles),
-            "--json",
-            str(report),
-        ]
-        start = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - start
-        code = os.waitstatus_to_exitcode(status)
-        err = proc.stderr.read().decode() if proc.stderr else ""
-        if code != 0:
-            raise RuntimeError(f"odt failed ({code}): {err[-300:]}")
-        data = json.loads(report.read_text())
-    return {"wall": wall, "rss_mb": usage.ru_maxrss / 1024.0, "report": data}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,8 +52,12 @@ def main(argv: list[str] | None = None) -> int:
                 for tool in ["odt", *peer_names]:
                     if tool == "odt":
                         out = Path(tmp) / "odt.vtu"
-                        res = run_odt(path, out, ns.cycles)
-                        wall, rss = res["wall"], res["rss_mb"]
+                        res = peers.run_odt_process(
+                            ["--cycles", str(ns.cycles)], path, out
+                        )
+                        if "error" in res:
+                            raise RuntimeError(f"odt failed: {res['error']}")
+                        wall, rss = res["wall_seconds"], res["peak_rss_mb"]
                     else:
                         out = Path(tmp) / f"{tool}{peers.DEFAULT_SUFFIX[tool]}"
                         proc = peers.run_peer_process(tool, path, out)

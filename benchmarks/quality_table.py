@@ -14,11 +14,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -75,40 +72,6 @@ def default_inputs() -> list[Path]:
     return found
 
 
-def run_odt(args: list[str], in_path: Path, out_path: Path) -> dict[str, Any]:
-    """One whole ``odt improve`` process; its JSON report, wall time and peak RSS."""
-    with tempfile.TemporaryDirectory() as tmp:
-        report = Path(tmp) / "report.json"
-        cmd = [
-            sys.executable,
-            "-m",
-            "odt_cli",
-            "improve",
-            str(in_path),
-            str(out_path),
-            "--quiet",
-            "--json",
-            str(report),
-            "--cycles",
-            "10",
-            *args,
-        ]
-        start = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - start
-        err = proc.stderr.read().decode() if proc.stderr else ""
-        code = os.waitstatus_to_exitcode(status)
-        if code != 0:
-            return {"error": f"exit {code}: {err.strip()[-200:]}"}
-        data = json.loads(report.read_text())
-    return {
-        "wall_seconds": wall,
-        "peak_rss_mb": usage.ru_maxrss / 1024.0,
-        "report": data,
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run every configuration on every mesh and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -140,7 +103,9 @@ def main(argv: list[str] | None = None) -> int:
             _print(raw, header=len(rows) == 1)
             for name in ns.runs.split(","):
                 out = out_dir / f"{in_path.stem}.{name}.vtu"
-                res = run_odt(run_args(name, ref), in_path, out)
+                res = peers.run_odt_process(
+                    ["--cycles", "10", *run_args(name, ref)], in_path, out
+                )
                 row: dict[str, Any] = {"mesh": in_path.name, "run": name}
                 if "error" in res:
                     row["error"] = res["error"]
