@@ -602,12 +602,7 @@ def _repair(
     bad = q < limit
     if not bad.any():
         return flips, 0
-    vs = np.unique(state.tets[bad])
-    vs = vs[movable[vs]]
-    # worst first: each vertex's key is the worst quality among its tets
-    worst = np.full(len(state.points), np.inf)
-    np.minimum.at(worst, state.tets[bad].reshape(-1), np.repeat(q[bad], 4))
-    vs = vs[np.argsort(worst[vs], kind="stable")]
+    vs = _worst_first(state.tets, q, bad, movable)
     opt = optimize_vertices(
         state.points, state.tets, vs, metric=opt_metric, slide=state.slide
     )
@@ -623,6 +618,18 @@ def _repair(
         )
     )
     return flips, opt.moved
+
+
+def _worst_first(
+    tets: IndexArray, q: FloatArray, bad: BoolArray, movable: BoolArray
+) -> IndexArray:
+    """The movable vertices of the ``bad`` tets, worst first: each vertex's key is
+    the worst quality ``q`` among its bad tets."""
+    vs = np.unique(tets[bad])
+    vs = vs[movable[vs]]
+    worst = np.full(len(movable), np.inf)
+    np.minimum.at(worst, tets[bad].reshape(-1), np.repeat(q[bad], 4))
+    return vs[np.argsort(worst[vs], kind="stable")]
 
 
 # Dihedral angles outside [30, 150] degrees have a sine below sin(30 deg) (30.05 is
@@ -730,13 +737,9 @@ def _dihedral_finish(state: _State, movable: BoolArray) -> None:
         )
         q = state.qualities("dihedral")
         bad = q < target
-        vs = np.unique(state.tets[bad])
-        vs = vs[movable[vs]]
+        vs = _worst_first(state.tets, q, bad, movable)
         if len(vs) == 0:
             return
-        worst = np.full(len(state.points), np.inf)
-        np.minimum.at(worst, state.tets[bad].reshape(-1), np.repeat(q[bad], 4))
-        vs = vs[np.argsort(worst[vs], kind="stable")]
         state.points = optimize_vertices(
             state.points,
             state.tets,
