@@ -12,7 +12,7 @@ from odt_cli.engine.invariants import violations
 from odt_cli.engine.mesh import TetMesh
 from odt_cli.engine.quality import radius_ratios
 
-from .conftest import carved_two_region, random_cube
+from .conftest import carved_two_region, random_cube, shared_mesh
 from .independent import radius_ratio_by_solve
 
 
@@ -211,3 +211,20 @@ def test_bad_tet_account_names_the_face_bound_ones():
         assert all(c < 0.08 or c > 0.12 for c in ceilings)
         expect += any(c < 0.08 for c in ceilings)
     assert run.bad.face_bound == expect > 0
+
+
+def test_overshooting_odt_moves_are_shortened_not_discarded():
+    # an anisotropic mesh (min 0.165): unguarded, every cycle's ODT moves leave
+    # tets below the input's worst that the repair cannot lift, so every cycle was
+    # discarded and the run returned mean 0.298; the shortened, guarded moves
+    # keep the worst and the cycles' gains (0.40 measured)
+    from odt_cli.io import read_mesh
+
+    mesh = read_mesh(shared_mesh("cylinder_plate_gmsh.vtk"))
+    res = improve(mesh)
+    assert violations(mesh, res.mesh) == []
+    rho_in = radius_ratio_by_solve(mesh.points[mesh.tets])
+    rho = radius_ratio_by_solve(res.mesh.points[res.mesh.tets])
+    assert rho.min() >= rho_in.min() - 1e-12
+    assert rho.mean() > rho_in.mean() + 0.08
+    assert "best cycle" not in res.stop_reason

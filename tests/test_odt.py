@@ -20,6 +20,7 @@ from odt_cli.engine.odt import (
 from odt_cli.engine.topology import vertex_tets
 
 from .conftest import random_cube
+from .independent import radius_ratio_by_solve
 
 
 def _star_energy(x, points, tets, v):
@@ -147,3 +148,61 @@ def test_smoothing_is_valid_on_random_meshes(seed, n):
     ).sum()
     vol_after = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])).sum()
     assert vol_after == pytest.approx(vol_before, rel=1e-9)
+
+
+def _star_min(points, tets, star):
+    return radius_ratio_by_solve(points[tets[star]]).min()
+
+
+def test_guarded_move_is_shortened_before_it_is_refused():
+    # find vertices whose formula-(5) step lowers their star's worst tet while half
+    # of it does not; with the guard at 1 (never lower a star) the sweep must put
+    # each there, at the half step exactly (it tries 1, 1/2, 1/4, 1/8)
+    mesh = TetMesh.from_arrays(*random_cube(400, seed=21))
+    indptr, indices = vertex_tets(mesh.tets, mesh.n_points)
+    free = np.flatnonzero(mesh.free_vertex_mask)
+    entries = star_entries(indptr, indices, mesh.tets, free)
+    targets = odt_targets(mesh.points, mesh.tets, free, entries)
+    found = 0
+    for i, v in enumerate(free):
+        star = indices[indptr[v] : indptr[v + 1]]
+        before = _star_min(mesh.points, mesh.tets, star)
+        full, half = mesh.points.copy(), mesh.points.copy()
+        full[v] = targets[i]
+        half[v] = 0.5 * (mesh.points[v] + targets[i])
+        box = mesh.points[mesh.tets[star]].reshape(-1, 3)
+        inside = (box.min(axis=0) <= targets[i]).all() and (
+            targets[i] <= box.max(axis=0)
+        ).all()
+        vol = np.linalg.det(full[mesh.tets[star]][:, 1:] - full[mesh.tets[star]][:, :1])
+        if (
+            not inside
+            or (vol <= 1e-9).any()
+            or not (
+                _star_min(full, mesh.tets, star) < before - 1e-9
+                and _star_min(half, mesh.tets, star) > before + 1e-9
+            )
+        ):
+            continue
+        only = np.zeros(mesh.n_points, dtype=bool)
+        only[v] = True
+        res = smooth_odt(mesh.points, mesh.tets, only, min_quality=1.0)
+        assert res.moved == 1 and res.guarded == 0
+        assert np.allclose(res.points[v], half[v], rtol=0, atol=1e-12)
+        found += 1
+    assert found >= 3
+
+
+@pytest.mark.parametrize("guard", [0.05, 0.2, 1.0])
+def test_guarded_sweep_never_lowers_the_worst_tet_below_the_guard(guard):
+    # every move (whole, shortened or by the fallback) keeps its star at least at
+    # min(its old worst, guard), so the mesh's worst cannot fall below
+    # min(its old worst, guard); unguarded it does fall on this mesh
+    mesh = TetMesh.from_arrays(*random_cube(1500, seed=14))
+    worst = radius_ratio_by_solve(mesh.points[mesh.tets]).min()
+    res = smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask, min_quality=guard)
+    after = radius_ratio_by_solve(res.points[mesh.tets])
+    assert after.min() >= min(worst, guard) - 1e-12
+    assert res.moved > 0
+    free = smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask)
+    assert radius_ratio_by_solve(free.points[mesh.tets]).min() < min(worst, guard)

@@ -121,7 +121,10 @@ class ImproveOptions:
         stay the same (0: curved vertices stay).
     smooth_guard : float, optional
         Refuse ODT moves that leave a star's minimum radius ratio below both its
-        old value and this (``None``: every legal move, as the paper does).
+        old value and this (``None``: every legal move, as the paper does).  With
+        the quality phase, a cycle that ends below the input's worst tet even
+        with guarded flips is redone with this guard at the input's worst, and
+        the guard stays on.
     """
 
     cycles: int = 10
@@ -391,10 +394,11 @@ def improve(
     stop_reason = "cycles"
     prev_mean = before.radius_ratio_mean
     guard = GUARD_FLIPS if opts.quality_phase and opts.delaunay_guard else GUARD_NONE
+    smooth_guard = opts.smooth_guard if opts.quality_phase else None
     for cycle in range(1, opts.cycles + 1):
         t0 = time.perf_counter()
         smooth, n_flips, q_flips, optimized = _cycle(
-            state, movable, q_movable, opts, rng, guard, in_min
+            state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
         )
         if opts.quality_phase and guard == GUARD_NONE and _worst(state) < in_min:
             # the Delaunay flips made slivers the repair could not remove (meshes
@@ -404,7 +408,18 @@ def improve(
             _restore(state, last_good)
             guard = GUARD_FLIPS
             smooth, n_flips, q_flips, optimized = _cycle(
-                state, movable, q_movable, opts, rng, guard, in_min
+                state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
+            )
+        if opts.quality_phase and smooth_guard is None and _worst(state) < in_min:
+            # still worse: the ODT moves themselves made tets the repair could
+            # not lift (anisotropic meshes, whose formula-(5) steps overshoot):
+            # redo it with moves shortened until no star falls below the input's
+            # worst tet (cylinder_plate_gmsh: mean 0.298 -> 0.33, where every
+            # unguarded cycle ended below the input's worst and was discarded)
+            _restore(state, last_good)
+            smooth_guard = in_min
+            smooth, n_flips, q_flips, optimized = _cycle(
+                state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
             )
         problem = _cheap_check(state, n_locked, n_flat)
         if not problem and opts.check_every_cycle:
@@ -520,6 +535,7 @@ def _cycle(
     rng: np.random.Generator,
     guard: int,
     in_min: float,
+    smooth_guard: float | None,
 ) -> tuple[SmoothResult, int, int, int]:
     """One cycle: smoothing, Delaunay flips, and the per-cycle sliver repair.
 
@@ -529,16 +545,16 @@ def _cycle(
     cannot make a tet that low (a veto of every locally worse flip measured
     0.42 instead of 0.447 mean on knight_igl, 0.517 instead of 0.531 on
     screw_polyfem; the floor at the threshold keeps gargoyle_polyfem at 4 tets
-    below 0.01 where ``in_min`` alone left 28).
+    below 0.01 where ``in_min`` alone left 28).  ``smooth_guard``: the ODT
+    moves' guard (see :func:`smooth_odt`'s ``min_quality``), or None.
     """
-    min_quality = opts.smooth_guard if opts.quality_phase else None
     smooth = smooth_odt(
         state.points,
         state.tets,
         movable,
         mode=opts.mode,
         fallback=opts.fallback,
-        min_quality=min_quality,
+        min_quality=smooth_guard,
         rng=rng,
     )
     state.points = smooth.points

@@ -194,6 +194,12 @@ def check_moves(
     return MoveCheck(legal, q_before, q_after)
 
 
+# With the guard on, a refused move is retried at 1/2, 1/4, ... of its step this
+# many times (an anisotropic mesh's ODT steps overshoot: the first guarded sweep
+# of cylinder_plate_gmsh refused 692 of 1,216 moves at the whole step, 42 with
+# the shorter steps).
+GUARD_SHORTENINGS = 3
+
 # Outcome codes of the compiled sweep, per vertex.
 _MOVED, _ILLEGAL, _GUARDED, _STAYED = 0, 1, 2, 3
 
@@ -260,22 +266,32 @@ def _sweep_vertex(
     if not (lo0 <= dx <= hi0 and lo1 <= dy <= hi1 and lo2 <= dz <= hi2):
         return _ILLEGAL
     x_new = np.empty(3)
-    x_new[0], x_new[1], x_new[2] = vx + dx, vy + dy, vz + dz
-    # step 2b: signed volumes at x*, and the guard on the star's worst quality
+    # step 2b: signed volumes at x*, and the guard on the star's worst quality;
+    # a guarded move is shortened (1/2, 1/4, 1/8 of the step) before it is refused
     q_before = np.inf
-    q_after = np.inf
-    for j in range(n):
-        pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-        vol6 = corner_volume6(x_new, pa, pb, pc)
-        if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
-            return _ILLEGAL
-        if use_guard:
+    if use_guard:
+        for j in range(n):
+            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
             q_before = min(q_before, corner_radius_ratio(points[v], pa, pb, pc))
-            q_after = min(q_after, corner_radius_ratio(x_new, pa, pb, pc))
-    if use_guard and q_after < min(q_before, guard):
-        return _GUARDED
-    points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
-    return _MOVED
+    frac = 1.0
+    for attempt in range(GUARD_SHORTENINGS + 1):
+        x_new[0], x_new[1], x_new[2] = vx + frac * dx, vy + frac * dy, vz + frac * dz
+        q_after = np.inf
+        for j in range(n):
+            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
+            vol6 = corner_volume6(x_new, pa, pb, pc)
+            if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
+                if attempt == 0:
+                    return _ILLEGAL
+                q_after = -1.0
+                break
+            if use_guard:
+                q_after = min(q_after, corner_radius_ratio(x_new, pa, pb, pc))
+        if not use_guard or q_after >= min(q_before, guard):
+            points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
+            return _MOVED
+        frac *= 0.5
+    return _GUARDED
 
 
 @numba.njit(cache=True, parallel=True)
@@ -363,8 +379,9 @@ def smooth_odt(
         (eqs. 8-11, chaos search then BFGS) or its "simplest strategy", staying put.
     min_quality : float, optional
         Guard: refuse a move that leaves the star's minimum radius ratio below
-        both its old value and ``min_quality``.  ``None`` accepts every legal move,
-        as the paper does.
+        both its old value and ``min_quality`` (the sweep first tries 1/2, 1/4
+        and 1/8 of the step; Jacobi mode refuses it).  ``None`` accepts every
+        legal move, as the paper does.
     rng : numpy Generator, int or None
         Seeds the chaos search.
 
