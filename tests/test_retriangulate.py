@@ -718,6 +718,98 @@ def test_quality_never_lowers_the_minimum(seed: int, metric: str, scale: float) 
     np.testing.assert_array_equal(regions[inside], new_regions)
 
 
+def sandwiched_polygon(
+    m: int, h: float, centre: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """A regular m-gon in z = 0 fanned from vertex 0 (or, with ``centre``, from
+    a vertex at its centre), every triangle coned to u = (0, 0, h) and to
+    w = (0, 0, -h): 2 (m - 2) tets (2 m with ``centre``) with no edge uw."""
+    ang = 2 * np.pi * np.arange(m) / m
+    ring = np.c_[np.cos(ang), np.sin(ang), np.zeros(m)]
+    points = np.vstack([ring, [[0, 0, h], [0, 0, -h]], [[0, 0, 0]]])
+    u, w, c = m, m + 1, m + 2
+    if centre:
+        tris = [(c, i, (i + 1) % m) for i in range(m)]
+    else:
+        tris = [(0, i, i + 1) for i in range(1, m - 1)]
+        points = points[:-1]
+    tets = np.array([(*t, u) for t in tris] + [(*t, w) for t in tris])
+    return points, oriented(points, tets)
+
+
+MULTI_FACE = {5: "6-5", 6: "8-6", 7: "10-7"}
+
+
+@pytest.mark.parametrize("m", sorted(MULTI_FACE))
+@pytest.mark.parametrize("h", [0.5, 0.8])
+def test_multi_face_removal_replaces_a_sandwich_by_the_edge(m: int, h: float) -> None:
+    # the m - 2 triangles between u and w go; the m tets around uw come
+    points, tets = sandwiched_polygon(m, h)
+    locked = tet_neighbors(tets, len(points)) < 0
+    result = flip_to_quality(points, tets, locked)
+    assert_valid(points, tets, locked, result)
+    assert result.n_flips == 1 and result.n_flips_by_kind[MULTI_FACE[m]] == 1
+    u, w = m, m + 1
+    assert tet_set(result.tets) == {
+        tuple(sorted((i, (i + 1) % m, u, w))) for i in range(m)
+    }
+    assert radius_ratio(points[result.tets]).min() > radius_ratio(points[tets]).min()
+
+
+def test_multi_face_removal_keeps_a_locked_sandwiched_face() -> None:
+    points, tets = sandwiched_polygon(6, 0.5)
+    nbr = tet_neighbors(tets, len(points))
+    locked = nbr < 0
+    # lock the triangle (0, 2, 3) on both of its tets, as an embedded face would be
+    mid = [r for r, t in enumerate(tets.tolist()) if {0, 2, 3} <= set(t)]
+    for r in mid:
+        k = [j for j in range(4) if tets[r, j] not in (0, 2, 3)][0]
+        locked[r, k] = True
+    result = flip_to_quality(points, tets, locked)
+    assert_valid(points, tets, locked, result)
+    assert sum(result.n_flips_by_kind[k] for k in MULTI_FACE.values()) == 0
+
+
+def test_sandwich_with_an_inner_vertex_is_not_removed() -> None:
+    # the edge uw would pass through the centre vertex: not a multi-face removal
+    points, tets = sandwiched_polygon(5, 0.5, centre=True)
+    locked = tet_neighbors(tets, len(points)) < 0
+    result = flip_to_quality(points, tets, locked)
+    assert_valid(points, tets, locked, result)
+    assert sum(result.n_flips_by_kind[k] for k in MULTI_FACE.values()) == 0
+
+
+@pytest.mark.parametrize("h", [0.5, 1.5, 3.0])
+def test_mean_objective_removes_a_sandwich_only_when_the_mean_rises(h: float) -> None:
+    # the five tets around uw average 0.99, 0.51, 0.15 against the six tets'
+    # 0.38, 0.74, 0.55: only the first raises the mean
+    points, tets = sandwiched_polygon(5, h)
+    locked = tet_neighbors(tets, len(points)) < 0
+    result = flip_to_quality(points, tets, locked, objective="sum")
+    assert_valid(points, tets, locked, result)
+    fan = oriented(points, np.array([(i, (i + 1) % 5, 5, 6) for i in range(5)]))
+    rises = radius_ratio(points[fan]).mean() > radius_ratio(points[tets]).mean()
+    assert result.n_flips_by_kind["6-5"] == int(rises)
+    assert (tet_set(result.tets) == tet_set(fan)) == rises
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_multi_face_removal_on_a_two_material_mesh(seed: int) -> None:
+    # every kind of multi-face removal happens on a carved two-region Delaunay
+    # mesh; the interface stays, every tet keeps its region, the minimum (here
+    # a locked hull sliver) does not drop
+    points, tets, regions = carved_two_regions(300, seed)
+    nbr = tet_neighbors(tets, len(points))
+    locked = locked_face_mask(tets, nbr, regions, np.zeros(0, np.int64), len(points))
+    result = flip_to_quality(points, tets, locked)
+    assert_valid(points, tets, locked, result)
+    assert all(result.n_flips_by_kind[k] > 0 for k in MULTI_FACE.values())
+    inside = containing_tet(points, tets, points[result.tets].mean(axis=1))
+    np.testing.assert_array_equal(regions[inside], regions[result.parent])
+    before = radius_ratio(points[tets]).min()
+    assert radius_ratio(points[result.tets]).min() >= before - 1e-12
+
+
 def sliver_mesh(seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Cube corners plus a slightly jittered interior lattice: Delaunay of nearly
     co-spherical points, full of slivers away from the (locked) hull."""

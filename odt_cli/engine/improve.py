@@ -12,8 +12,8 @@ method (section 5):
 and, unless ``options.quality_phase`` is off, a quality phase that goes beyond the
 paper and attacks the worst tets, which ODT + Delaunay is blind to:
 
-3. quality flips (2-3, 3-2, 4-4, edge removal), each accepted only if it raises the
-   local minimum quality (:func:`flip_to_quality`);
+3. quality flips (2-3, 3-2, 4-4, edge removal, multi-face removal), each accepted
+   only if it raises the local minimum quality (:func:`flip_to_quality`);
 4. optimisation-based smoothing of the vertices of the worst tets, maximising the
    minimum quality of their stars (:func:`optimize_vertices`), then quality flips
    again on what changed.

@@ -2,7 +2,8 @@
 
 A global re-Delaunay is not an option for real meshes: they are non-convex, carry
 several materials and embed surfaces.  Instead the mesh is improved in place by
-local flips (2-3, 3-2, 4-4 and, for quality, edge removal), each replacing a few
+local flips (2-3, 3-2, 4-4 and, for quality, edge removal and multi-face
+removal), each replacing a few
 tets by others filling exactly the same polyhedron, so the boundary, the material
 interfaces and every locked face survive by construction.
 
@@ -13,8 +14,9 @@ Two drivers share the machinery:
   re-triangulation step of the paper's smoothing/re-triangulation alternation.
 - :func:`flip_to_quality` accepts a flip only if it raises the minimum quality of
   the tets it touches (Shewchuk's edge removal, by dynamic programming over the
-  ring of tets around an edge), or, with ``objective="sum"``, only if it raises
-  the mesh's mean quality without creating a tet below a floor.
+  ring of tets around an edge, and his multi-face removal, here of the whole set
+  of triangles sandwiched between two vertices), or, with ``objective="sum"``,
+  only if it raises the mesh's mean quality without creating a tet below a floor.
 
 Robustness.  Every flip builds its new tets combinatorially from the old ones, so
 their boundary (as an oriented surface) equals the boundary of the removed tets;
@@ -58,6 +60,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from .kernels import others_of
 from .topology import tet_neighbors
 
 FloatArray = npt.NDArray[np.float64]
@@ -74,9 +77,10 @@ __all__ = [
 ]
 
 # Order of the per-kind counters returned by the kernels.  "n-2(n-2)" is the
-# removal of an edge with a ring of n tets; "2-2" never happens (it needs a
-# boundary face, and the boundary is locked) but is reported for completeness.
-FLIP_KINDS = ("2-3", "3-2", "4-4", "2-2", "5-6", "6-8", "7-10")
+# removal of an edge with a ring of n tets; "2n-(n+2)" the multi-face removal of
+# n >= 3 triangles sandwiched between two vertices; "2-2" never happens (it needs
+# a boundary face, and the boundary is locked) but is reported for completeness.
+FLIP_KINDS = ("2-3", "3-2", "4-4", "2-2", "5-6", "6-8", "7-10", "6-5", "8-6", "10-7")
 _N_KINDS = len(FLIP_KINDS)
 METRICS = ("radius_ratio", "mean_ratio", "min_sine", "min_sine_rho")
 
@@ -102,8 +106,12 @@ COPLANAR_EPS = 1e-8
 # Largest ring of tets around an edge that edge removal considers.
 MAX_RING = 7
 _MAX_NEW = 2 * (MAX_RING - 2)  # tets created by the largest edge removal
+# Largest number of sandwiched triangles multi-face removal considers: 10 tets
+# become 7 around the new edge (the inverse of the largest edge removal).
+MAX_SANDWICH = MAX_RING - 2
 # Fresh slots one visit of a tet can use in flip_to_quality: a 2-3 flip per face
-# (+1 each) and an edge removal per edge (+3 at most each).
+# (+1 each) and an edge removal per edge (+3 at most each); multi-face removal
+# only frees slots.
 _SLOTS_PER_VISIT = 4 * 1 + 6 * (_MAX_NEW - MAX_RING)
 _NO_QUALITY = -np.inf
 # Every metric is at most 1 (the regular tet); the margin covers round-off.  Only
@@ -145,8 +153,9 @@ class FlipResult:
         Total number of flips performed.
     n_flips_by_kind : dict[str, int]
         Counts per kind, keys :data:`FLIP_KINDS`: ``"2-3"``, ``"3-2"``, ``"4-4"``,
-        ``"2-2"`` (always 0) and the edge removals ``"5-6"``, ``"6-8"``, ``"7-10"``
-        (ring of 5, 6, 7 tets; :func:`flip_to_quality` only).
+        ``"2-2"`` (always 0), the edge removals ``"5-6"``, ``"6-8"``, ``"7-10"``
+        (ring of 5, 6, 7 tets) and the multi-face removals ``"6-5"``, ``"8-6"``,
+        ``"10-7"`` (3, 4, 5 triangles; both :func:`flip_to_quality` only).
     """
 
     tets: IndexArray
@@ -288,7 +297,11 @@ def flip_to_quality(
     it tries edge removal: the ring polygon is re-triangulated by the best
     triangulation (dynamic programming over the polygon, Klincsek's algorithm as
     used by Shewchuk).  A ring of 3 gives the 3-2 flip and a ring of 4 the 4-4
-    flip.  Passes repeat, with the tets created by the previous pass as
+    flip.  Then, for each unlocked face, multi-face removal: the triangles
+    sandwiched between the face's two apexes ``u`` and ``w`` (reached across
+    unlocked faces), if they triangulate a polygon of 5 to 7 vertices without an
+    inner vertex, give way to the tets around the new edge ``uw`` (6-5, 8-6 and
+    10-7 flips).  Passes repeat, with the tets created by the previous pass as
     candidates, until a pass flips nothing.
 
     With ``objective="min"`` a flip is applied only if the minimum quality of the
@@ -916,6 +929,129 @@ def _ring_tets(
         newv[2 * s + 1, 2] = pk
         newv[2 * s + 1, 3] = u
     return 2 * n_tris
+
+
+@numba.njit(cache=True)
+def _local_index(tets: IndexArray, t: int, v: int) -> int:
+    """Local index of vertex ``v`` in tet ``t``, or -1."""
+    for k in range(4):
+        if tets[t, k] == v:
+            return k
+    return -1
+
+
+@numba.njit(cache=True)
+def _sandwich(
+    tets: IndexArray,
+    nbr: IndexArray,
+    lk: BoolArray,
+    t: int,
+    k: int,
+    su: IndexArray,
+    sw: IndexArray,
+    tri: IndexArray,
+    newv: IndexArray,
+) -> int:
+    """Multi-face removal around the face of ``t`` omitting local ``k``.
+
+    With ``u = tets[t, k]`` and ``w`` the apex across that face, collect every
+    triangle sandwiched between them (both ``(u, tri)`` and ``(w, tri)`` are
+    tets), growing across the triangles' edges where the two faces at the edge
+    and the next triangle are unlocked.  If they form a polygon of ``n + 2``
+    vertices triangulated without an inner vertex, the ``2 n`` tets can be
+    replaced by the ``n + 2`` tets around the new edge ``uw`` (the inverse of
+    edge removal, Shewchuk's multi-face removal with all the faces).
+
+    On success ``su[:n]`` and ``sw[:n]`` are the old tets on ``u``'s and ``w``'s
+    side, ``newv[:n + 2]`` the new tets (positively oriented if ``uw`` crosses the
+    polygon, which the caller checks), and ``n >= 3`` is returned (1 is a 2-3
+    flip, 2 a 4-4 flip: found elsewhere); 0 otherwise, or when the sandwich
+    exceeds :data:`MAX_SANDWICH` triangles.  ``tri`` is ``(MAX_SANDWICH, 3)``
+    scratch: each triangle ordered so that ``(tri, u)`` is positive.
+    """
+    o = nbr[t, k]
+    if o < 0 or lk[t, k]:
+        return 0
+    u = tets[t, k]
+    w = _opposite_apex(tets, t, k, o)
+    if w < 0:
+        return 0
+    a, b, c = others_of(tets, t, k)  # (u, a, b, c) positive, so (a, c, b, u) is
+    su[0] = t
+    sw[0] = o
+    tri[0, 0] = a
+    tri[0, 1] = c
+    tri[0, 2] = b
+    n = 1
+    head = 0
+    while head < n:
+        tu = su[head]
+        tw = sw[head]
+        for e in range(3):
+            p = tri[head, e]
+            q = tri[head, (e + 1) % 3]
+            r = tri[head, (e + 2) % 3]
+            ku = _local_index(tets, tu, r)
+            kw = _local_index(tets, tw, r)
+            if ku < 0 or kw < 0 or lk[tu, ku] or lk[tw, kw]:
+                continue
+            un = nbr[tu, ku]  # across (u, p, q)
+            wn = nbr[tw, kw]  # across (w, p, q)
+            if un < 0 or wn < 0:
+                continue
+            x = _opposite_apex(tets, tu, ku, un)
+            if x < 0 or x == w or x != _opposite_apex(tets, tw, kw, wn):
+                continue
+            ku2 = _local_index(tets, un, u)
+            if ku2 < 0 or nbr[un, ku2] != wn or lk[un, ku2]:
+                continue
+            dup = False
+            for s in range(n):
+                if su[s] == un:
+                    dup = True
+            if dup:
+                continue
+            if n >= MAX_SANDWICH:
+                return 0
+            su[n] = un
+            sw[n] = wn
+            # the triangle across edge (p, q), oriented like its neighbour
+            tri[n, 0] = q
+            tri[n, 1] = p
+            tri[n, 2] = x
+            n += 1
+        head += 1
+    if n < 3:
+        return 0
+    # a disk without an inner vertex: n + 2 boundary edges; each gives the new
+    # tet (p, q, w, u), positive when uw crosses the polygon
+    n_new = 0
+    for s in range(n):
+        for e in range(3):
+            p = tri[s, e]
+            q = tri[s, (e + 1) % 3]
+            inner = False
+            for r in range(n):
+                for f in range(3):
+                    if tri[r, f] == q and tri[r, (f + 1) % 3] == p:
+                        inner = True
+            if not inner:
+                if n_new >= n + 2:
+                    return 0
+                newv[n_new, 0] = p
+                newv[n_new, 1] = q
+                newv[n_new, 2] = w
+                newv[n_new, 3] = u
+                n_new += 1
+    if n_new != n + 2:
+        return 0
+    # the boundary visits each of its vertices once (no pinched polygon), so
+    # every new face (p, w, u) lies on exactly two new tets
+    for s in range(n_new):
+        for r in range(s + 1, n_new):
+            if newv[s, 0] == newv[r, 0]:
+                return 0
+    return n
 
 
 @numba.njit(cache=True)
@@ -1650,8 +1786,11 @@ def _quality_sweep(
     ``t < ctr[0]`` and ``n_flips < max_flips`` means the arrays must grow before
     tet ``t`` can be visited.
     """
-    old = np.empty(MAX_RING, dtype=np.int64)
+    old = np.empty(_MAX_NEW, dtype=np.int64)
     newv = np.empty((_MAX_NEW, 4), dtype=np.int64)
+    su = np.empty(MAX_SANDWICH, dtype=np.int64)
+    sw = np.empty(MAX_SANDWICH, dtype=np.int64)
+    tri = np.empty((MAX_SANDWICH, 3), dtype=np.int64)
     q_new = np.empty(_MAX_NEW, dtype=np.float64)
     ids = np.empty(_MAX_NEW, dtype=np.int64)
     outer = np.empty((4 * MAX_RING, 5), dtype=np.int64)
@@ -1668,8 +1807,9 @@ def _quality_sweep(
             continue
         if ctr[0] + _SLOTS_PER_VISIT >= tets.shape[0]:
             return t, n_flips, total, count
-        # moves 0..3: 2-3 flip of face k; 4..9: removal of edge (i, j)
-        for move in range(10):
+        # moves 0..3: 2-3 flip of face k; 4..9: removal of edge (i, j);
+        # 10..13: multi-face removal around face k
+        for move in range(14):
             if not alive[t] or n_flips >= max_flips:
                 break
             if move < 4:
@@ -1713,6 +1853,57 @@ def _quality_sweep(
                 n_old = 2
                 n_new = 3
                 kind = 0
+            elif move >= 10:
+                k = move - 10
+                o = nbr[t, k]
+                if o < 0 or lk[t, k] or (start[o] and o < t and alive[o]):
+                    continue
+                n = _sandwich(tets, nbr, lk, t, k, su, sw, tri, newv)
+                if n == 0:
+                    continue
+                # skip it if a smaller starting tet of the sandwich tried it
+                tried = False
+                q_old = np.inf
+                s_old = 0.0
+                for s in range(n):
+                    ra = su[s]
+                    rb = sw[s]
+                    if (ra < t and start[ra]) or (rb < t and start[rb]):
+                        tried = True
+                    q_old = min(q_old, min(qual[ra], qual[rb]))
+                    s_old += qual[ra] + qual[rb]
+                if tried:
+                    continue
+                n_new = n + 2
+                if by_sum:
+                    mu = total / count
+                    lo = min(q_old, floor)
+                    target = s_old - 2 * n * mu + min_gain
+                else:
+                    mu = 0.0
+                    lo = q_old + min_gain
+                    target = 0.0
+                acc = 0.0
+                ok = True
+                for s in range(n_new):
+                    q = _tet_quality(
+                        points, metric, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
+                    )
+                    q_new[s] = q
+                    acc += q - mu
+                    if by_sum:
+                        ok = q >= lo and acc + (n_new - 1 - s) * (_QMAX - mu) > target
+                    else:
+                        ok = q > lo
+                    if not ok:
+                        break
+                if not ok:
+                    continue
+                for s in range(n):
+                    old[2 * s] = su[s]
+                    old[2 * s + 1] = sw[s]
+                n_old = 2 * n
+                kind = n + 4  # 3 -> "6-5", 4 -> "8-6", 5 -> "10-7"
             else:
                 i = _EDGE_I[move - 4]
                 j = _EDGE_J[move - 4]
