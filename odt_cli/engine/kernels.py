@@ -74,6 +74,19 @@ def longest_edge2(
     return best
 
 
+@numba.njit(cache=True, inline="always")
+def _doubled_area(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+    return np.sqrt(cx * cx + cy * cy + cz * cz)
+
+
+@numba.njit(cache=True, inline="always")
+def _edge_length(a: np.ndarray, b: np.ndarray) -> float:
+    return np.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
+
+
 @numba.njit(cache=True)
 def corner_min_sine(
     p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
@@ -82,46 +95,25 @@ def corner_min_sine(
 
     ``sin(theta_e) = 3 |V| l_e / (2 A_i A_j)`` for edge e shared by faces i, j;
     1 for the regular tet, 0 for a flat one.  Signed: negative when inverted.
+    Scalars only (no scratch array: this runs once per tet per trial step).
     """
     vol6 = corner_volume6(p0, p1, p2, p3)
-    pts = (p0, p1, p2, p3)
     # doubled face areas, face k omits vertex k
-    areas = np.empty(4)
-    for k in range(4):
-        if k == 0:
-            a, b, c = p1, p2, p3
-        elif k == 1:
-            a, b, c = p0, p2, p3
-        elif k == 2:
-            a, b, c = p0, p1, p3
-        else:
-            a, b, c = p0, p1, p2
-        ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-        wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-        cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
-        areas[k] = np.sqrt(cx * cx + cy * cy + cz * cz)
-    best = np.inf
-    for i in range(4):
-        for j in range(i + 1, 4):
-            # edge e = the two vertices other than i and j, shared by faces i and j
-            ea, eb = -1, -1
-            for k in range(4):
-                if k != i and k != j:
-                    if ea < 0:
-                        ea = k
-                    else:
-                        eb = k
-            pa, pb = pts[ea], pts[eb]
-            le = np.sqrt(
-                (pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pa[2] - pb[2]) ** 2
-            )
-            denom = areas[i] * areas[j]
-            if denom <= 0.0:
-                return 0.0
-            # V = vol6 / 6, A = areas / 2: sin = 3 V l / (2 A_i A_j) = vol6 l / denom
-            s = abs(vol6) * le / denom
-            if s < best:
-                best = s
+    a0 = _doubled_area(p1, p2, p3)
+    a1 = _doubled_area(p0, p2, p3)
+    a2 = _doubled_area(p0, p1, p3)
+    a3 = _doubled_area(p0, p1, p2)
+    if a0 <= 0.0 or a1 <= 0.0 or a2 <= 0.0 or a3 <= 0.0:
+        return 0.0
+    # V = vol6 / 6, A = areas / 2: sin = 3 V l / (2 A_i A_j) = vol6 l / denom;
+    # faces i, j share the edge of the two other vertices
+    v = abs(vol6)
+    best = v * _edge_length(p2, p3) / (a0 * a1)
+    best = min(best, v * _edge_length(p1, p3) / (a0 * a2))
+    best = min(best, v * _edge_length(p1, p2) / (a0 * a3))
+    best = min(best, v * _edge_length(p0, p3) / (a1 * a2))
+    best = min(best, v * _edge_length(p0, p2) / (a1 * a3))
+    best = min(best, v * _edge_length(p0, p1) / (a2 * a3))
     best /= 2.0 * np.sqrt(2.0) / 3.0
     return best if vol6 > 0 else -best
 
