@@ -38,12 +38,24 @@ def _star_energy(x, points, tets, v):
     return 0.25 * e + 0.25 * omega * float(x @ x)
 
 
-def test_formula5_is_the_minimiser_of_eq4():
-    mesh = TetMesh.from_arrays(*random_cube(300, seed=8))
+def _odt_targets(n: int, seed: int):
+    """A random cube mesh, its vertex stars, free vertices and formula-(5) targets."""
+    mesh = TetMesh.from_arrays(*random_cube(n, seed=seed))
     indptr, indices = vertex_tets(mesh.tets, mesh.n_points)
-    free = np.flatnonzero(mesh.free_vertex_mask)[:12]
+    free = np.flatnonzero(mesh.free_vertex_mask)
     entries = star_entries(indptr, indices, mesh.tets, free)
-    targets = odt_targets(mesh.points, mesh.tets, free, entries)
+    return (
+        mesh,
+        indptr,
+        indices,
+        free,
+        odt_targets(mesh.points, mesh.tets, free, entries),
+    )
+
+
+def test_formula5_is_the_minimiser_of_eq4():
+    mesh, indptr, indices, free, targets = _odt_targets(300, seed=8)
+    free, targets = free[:12], targets[:12]
     for i, v in enumerate(free):
         star = mesh.tets[indices[indptr[v] : indptr[v + 1]]]
         # |Omega_i| is the star's volume with x at its current place; eq. (4) treats
@@ -60,11 +72,7 @@ def test_formula5_is_the_minimiser_of_eq4():
 
 def test_formula5_is_the_volume_weighted_circumcentre_average():
     # a second, independent characterisation (Alliez et al. 2005, sec. 4)
-    mesh = TetMesh.from_arrays(*random_cube(200, seed=9))
-    indptr, indices = vertex_tets(mesh.tets, mesh.n_points)
-    free = np.flatnonzero(mesh.free_vertex_mask)
-    entries = star_entries(indptr, indices, mesh.tets, free)
-    targets = odt_targets(mesh.points, mesh.tets, free, entries)
+    mesh, indptr, indices, free, targets = _odt_targets(200, seed=9)
     for i, v in enumerate(free[:20]):
         star = mesh.tets[indices[indptr[v] : indptr[v + 1]]]
         p = mesh.points[star]
@@ -158,11 +166,7 @@ def test_guarded_move_is_shortened_before_it_is_refused():
     # find vertices whose formula-(5) step lowers their star's worst tet while half
     # of it does not; with the guard at 1 (never lower a star) the sweep must put
     # each there, at the half step exactly (it tries 1, 1/2, 1/4, 1/8)
-    mesh = TetMesh.from_arrays(*random_cube(400, seed=21))
-    indptr, indices = vertex_tets(mesh.tets, mesh.n_points)
-    free = np.flatnonzero(mesh.free_vertex_mask)
-    entries = star_entries(indptr, indices, mesh.tets, free)
-    targets = odt_targets(mesh.points, mesh.tets, free, entries)
+    mesh, indptr, indices, free, targets = _odt_targets(400, seed=21)
     found = 0
     for i, v in enumerate(free):
         star = indices[indptr[v] : indptr[v + 1]]
