@@ -422,7 +422,7 @@ def _write_tetgen(stem: Path, mesh: TetMesh) -> None:
     n = len(mesh.points)
     node_rows = np.column_stack([np.arange(n), mesh.points])
     np.savetxt(
-        stem.with_suffix(".node"),
+        f"{stem}.node",
         node_rows,
         fmt=["%d", "%.17g", "%.17g", "%.17g"],
         header=f"{n} 3 0 0",
@@ -430,9 +430,7 @@ def _write_tetgen(stem: Path, mesh: TetMesh) -> None:
     )
     m = len(mesh.tets)
     ele_rows = np.column_stack([np.arange(m), mesh.tets, mesh.tet_refs])
-    np.savetxt(
-        stem.with_suffix(".ele"), ele_rows, fmt="%d", header=f"{m} 4 1", comments=""
-    )
+    np.savetxt(f"{stem}.ele", ele_rows, fmt="%d", header=f"{m} 4 1", comments="")
 
 
 def _read_tetgen(stem: Path) -> TetMesh:
@@ -448,8 +446,8 @@ def _read_tetgen(stem: Path) -> TetMesh:
     TetMesh
         The mesh (region attribute, if any, as tetrahedron reference).
     """
-    nodes = np.loadtxt(stem.with_suffix(".node"), skiprows=1, comments="#", ndmin=2)
-    eles = np.loadtxt(stem.with_suffix(".ele"), skiprows=1, comments="#", ndmin=2)
+    nodes = np.loadtxt(f"{stem}.node", skiprows=1, comments="#", ndmin=2)
+    eles = np.loadtxt(f"{stem}.ele", skiprows=1, comments="#", ndmin=2)
     first = int(nodes[0, 0])
     points = nodes[:, 1:4].astype(np.float64)
     tets = eles[:, 1:5].astype(np.int32) - first
@@ -462,12 +460,11 @@ def _read_tetgen(stem: Path) -> TetMesh:
 
 
 def run_tetgen(
-    in_path: str | Path, out_path: str | Path, *, switches: str = "-rqYQ"
+    in_path: str | Path, out_path: str | Path, *, switches: str = "-rq100YQo/150"
 ) -> PeerRun:
-    """Refine/optimise a mesh with the TetGen command-line program.
+    """Optimise a mesh with the TetGen command-line program (Debian's 1.5.0).
 
-    Untested here (no ``tetgen`` was available when this was written);
-    raises ``FileNotFoundError`` if the executable is missing.
+    Raises ``FileNotFoundError`` if the executable is missing.
 
     Parameters
     ----------
@@ -476,8 +473,11 @@ def run_tetgen(
     out_path : str or Path
         Output mesh (any meshio format).
     switches : str, optional
-        TetGen switches: ``-r`` reconstruct the given mesh, ``-q`` quality
-        refinement, ``-Y`` keep the boundary, ``-Q`` quiet.
+        TetGen switches, one argument: ``-r`` reconstruct the given mesh,
+        ``-q100`` a radius-edge bound so loose that it adds almost no vertex
+        (its mesh optimisation, flips and smoothing, is what runs), ``-Y``
+        keep the boundary, ``-Q`` quiet, ``-o/150`` optimise toward dihedral
+        angles below 150 degrees.
 
     Returns
     -------

@@ -78,11 +78,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("meshes", nargs="*", type=Path)
     parser.add_argument(
         "--peers",
-        default="gmsh,mmg,mmg-noinsert",
-        help="comma list, '' for none (mmg-noinsert: MMG keeping the vertex count)",
+        default="gmsh,mmg,mmg-noinsert,tetgen",
+        help="comma list, '' for none (mmg-noinsert: MMG keeping the vertex count;"
+        " tetgen: skipped where the tetgen program is not installed)",
     )
     parser.add_argument(
-        "--runs", default="paper-reject,paper,odt", help=f"comma list of {sorted(RUNS)}"
+        "--runs",
+        default="paper-reject,paper,odt",
+        help=f"comma list of {sorted(RUNS)}, '' for none",
     )
     parser.add_argument("--markdown", type=Path, help="also write the table here")
     parser.add_argument("--json", type=Path, help="write all rows as JSON here")
@@ -101,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             }
             rows.append(raw)
             _print(raw, header=len(rows) == 1)
-            for name in ns.runs.split(","):
+            for name in [r for r in ns.runs.split(",") if r]:
                 out = out_dir / f"{in_path.stem}.{name}.vtu"
                 res = peers.run_odt_process(
                     ["--cycles", "10", *run_args(name, ref)], in_path, out
