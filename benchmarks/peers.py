@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 RESULT_PREFIX = "PEER_RESULT "
 RHO_SLIVER = 0.01
-PEERS = ("gmsh", "mmg", "tetgen")
+PEERS = ("gmsh", "mmg", "tetgen", "cgal")
 REF_KEYS = ("gmsh:physical", "medit:ref", "ref")
 GMSH_READABLE = (".msh", ".mesh")
 
@@ -506,12 +506,125 @@ def run_tetgen(
     return run
 
 
-RUNNERS = {"gmsh": run_gmsh, "mmg": run_mmg, "tetgen": run_tetgen}
+CGAL_SOURCE = Path(__file__).resolve().with_name("cgal_remesh.cpp")
+CGAL_BINARY = CGAL_SOURCE.parent / ".build" / "cgal_remesh"
+CGAL_HEADER = Path("/usr/include/CGAL/tetrahedral_remeshing.h")
+CGAL_ITERATIONS = 5
+
+
+def cgal_executable() -> str | None:
+    """Return the CGAL remeshing driver, compiling it first if needed, or ``None``.
+
+    Needs ``g++`` and CGAL's headers (Debian: ``apt-get install libcgal-dev``);
+    the binary goes to ``benchmarks/.build/`` and is rebuilt when the source is
+    newer.
+
+    Returns
+    -------
+    str or None
+        Path of the executable, ``None`` where it cannot be built.
+    """
+    compiler = shutil.which("g++")
+    if compiler is None or not CGAL_HEADER.exists():
+        return None
+    if (
+        not CGAL_BINARY.exists()
+        or CGAL_BINARY.stat().st_mtime < CGAL_SOURCE.stat().st_mtime
+    ):
+        CGAL_BINARY.parent.mkdir(exist_ok=True)
+        cmd = [compiler, "-O2", "-std=c++17", "-DNDEBUG", str(CGAL_SOURCE)]
+        cmd += ["-o", str(CGAL_BINARY), "-lgmp", "-lmpfr"]
+        if subprocess.run(cmd, capture_output=True).returncode != 0:
+            return None
+    return str(CGAL_BINARY)
+
+
+def _write_medit(path: Path, mesh: TetMesh) -> None:
+    """Medit ASCII with the boundary and interface triangles, regions from 1."""
+    bnd, ifc = surface_faces(mesh)
+    tris = np.vstack([bnd, ifc]) if len(ifc) else bnd
+    refs = np.asarray(mesh.tet_refs, dtype=np.int64)
+    refs = refs - refs.min() + 1  # CGAL: subdomain 0 is the outside
+    with open(path, "w") as f:
+        f.write(f"MeshVersionFormatted 1\nDimension 3\nVertices\n{len(mesh.points)}\n")
+        rows = np.column_stack([mesh.points, np.zeros(len(mesh.points))])
+        np.savetxt(f, rows, fmt="%.17g %.17g %.17g %d")
+        f.write(f"Triangles\n{len(tris)}\n")
+        np.savetxt(f, np.column_stack([tris + 1, np.ones(len(tris), int)]), fmt="%d")
+        f.write(f"Tetrahedra\n{len(mesh.tets)}\n")
+        np.savetxt(f, np.column_stack([mesh.tets + 1, refs]), fmt="%d")
+        f.write("End\n")
+
+
+def _read_medit(path: Path) -> TetMesh:
+    """Vertices and tetrahedra of a Medit ASCII file, in double precision.
+
+    (meshio reads a ``MeshVersionFormatted 1`` file, which CGAL writes, in
+    single precision, as the format says: every vertex would seem moved.)
+    """
+    words = Path(path).read_text().split()
+    at = {w: i for i, w in enumerate(words) if w in ("Vertices", "Tetrahedra")}
+    i = at["Vertices"]
+    n = int(words[i + 1])
+    nodes = np.array(words[i + 2 : i + 2 + 4 * n], dtype=np.float64).reshape(n, 4)
+    i = at["Tetrahedra"]
+    m = int(words[i + 1])
+    eles = np.array(words[i + 2 : i + 2 + 5 * m], dtype=np.int64).reshape(m, 5)
+    return TetMesh(nodes[:, :3], (eles[:, :4] - 1).astype(np.int32), eles[:, 4])
+
+
+def run_cgal(in_path: str | Path, out_path: str | Path) -> PeerRun:
+    """CGAL's tetrahedral isotropic remeshing, ``CGAL_ITERATIONS`` iterations.
+
+    The target edge length is the input's mean edge; boundary and interface
+    triangles are given to CGAL and not remeshed (``remesh_boundaries(false)``).
+    The vertex count changes (CGAL splits and collapses edges).
+
+    Parameters
+    ----------
+    in_path : str or Path
+        Input mesh (any meshio format).
+    out_path : str or Path
+        Output mesh (any meshio format).
+
+    Returns
+    -------
+    PeerRun
+        Counts and stage timings (optimise time includes the file I/O).
+    """
+    exe = cgal_executable()
+    if exe is None:
+        raise FileNotFoundError("CGAL remeshing driver unavailable (g++, libcgal-dev)")
+    run = PeerRun("cgal", str(in_path), str(out_path))
+    start = time.perf_counter()
+    src = read_tet_mesh(in_path)
+    run.read_seconds = time.perf_counter() - start
+    run.points_in, run.tets_in = len(src.points), len(src.tets)
+    edges = src.points[src.tets[:, _FACE_PAIRS[:, 0]]]
+    edges = edges - src.points[src.tets[:, _FACE_PAIRS[:, 1]]]
+    target = float(np.linalg.norm(edges, axis=2).mean())
+    with tempfile.TemporaryDirectory() as tmp:
+        src_file, dst_file = Path(tmp) / "in.mesh", Path(tmp) / "out.mesh"
+        _write_medit(src_file, src)
+        start = time.perf_counter()
+        cmd = [exe, str(src_file), str(dst_file), repr(target), str(CGAL_ITERATIONS)]
+        subprocess.run(cmd, check=True, capture_output=True)
+        run.optimise_seconds = time.perf_counter() - start
+        result = _read_medit(dst_file)
+    run.points_out, run.tets_out = len(result.points), len(result.tets)
+    start = time.perf_counter()
+    write_tet_mesh(out_path, result)
+    run.write_seconds = time.perf_counter() - start
+    return run
+
+
+RUNNERS = {"gmsh": run_gmsh, "mmg": run_mmg, "tetgen": run_tetgen, "cgal": run_cgal}
 DEFAULT_SUFFIX = {
     "gmsh": ".msh",
     "mmg": ".vtu",
     "mmg-noinsert": ".vtu",
     "tetgen": ".vtu",
+    "cgal": ".vtu",
 }
 
 
@@ -1026,7 +1139,9 @@ def main(argv: list[str] | None = None) -> int:
     cmp_parser = sub.add_parser("compare", help="run all peers on meshes and compare")
     cmp_parser.add_argument("inputs", type=Path, nargs="+")
     cmp_parser.add_argument(
-        "--peers", default="gmsh,mmg,tetgen", help="comma-separated peers (default all)"
+        "--peers",
+        default="gmsh,mmg,tetgen,cgal",
+        help="comma-separated peers (default all)",
     )
     cmp_parser.add_argument(
         "--out-dir",

@@ -78,9 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("meshes", nargs="*", type=Path)
     parser.add_argument(
         "--peers",
-        default="gmsh,mmg,mmg-noinsert,tetgen",
+        default="gmsh,mmg,mmg-noinsert,tetgen,cgal",
         help="comma list, '' for none (mmg-noinsert: MMG keeping the vertex count;"
-        " tetgen: skipped where the tetgen program is not installed)",
+        " tetgen, cgal: skipped where the tetgen program, or g++ and CGAL's"
+        " headers, are not installed)",
     )
     parser.add_argument(
         "--runs",
@@ -125,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
                 _print(row)
             for peer in peer_names:
                 if peer == "tetgen" and peers.tetgen_executable() is None:
+                    continue
+                if peer == "cgal" and peers.cgal_executable() is None:
                     continue
                 out = out_dir / f"{in_path.stem}.{peer}{peers.DEFAULT_SUFFIX[peer]}"
                 proc = peers.run_peer_process(peer, in_path, out)
