@@ -414,7 +414,7 @@ def improve(
             # still worse: the ODT moves themselves made tets the repair could
             # not lift (anisotropic meshes, whose formula-(5) steps overshoot):
             # redo it with moves shortened until no star falls below the input's
-            # worst tet (cylinder_plate_gmsh: mean 0.298 -> 0.33, where every
+            # worst tet (cylinder_plate_gmsh: mean 0.298 -> 0.40, where every
             # unguarded cycle ended below the input's worst and was discarded)
             _restore(state, last_good)
             smooth_guard = in_min
