@@ -11,8 +11,11 @@ The peers are used the way a user would use them from Python:
   ``remesh(optim=1, nosurf=1)`` (the ``mmg3d -optim -nosurf`` mode: keep the
   local size of the input, do not touch the surface).  Note that ``-optim``
   still inserts and collapses *interior* vertices, so the vertex count changes.
-* **TetGen** (``run_tetgen``): ``tetgen -rqY`` on ``.node``/``.ele`` files, if
-  a ``tetgen`` executable is on ``PATH`` (skipped otherwise).
+* **TetGen** (``run_tetgen``): ``tetgen -rq100YQo/150`` on ``.node``/``.ele``
+  files, if a ``tetgen`` executable is on ``PATH`` (skipped otherwise).
+* **CGAL** (``run_cgal``): ``cgal_remesh.cpp``, compiled on first use where g++
+  and CGAL's headers are installed: tetrahedral isotropic remeshing, 5
+  iterations at the input's mean edge length, the boundary kept.
 
 Command line (from the repository root)::
 
