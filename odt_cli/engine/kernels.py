@@ -159,6 +159,18 @@ def _signed_rho(
 METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2, "combined": 3}
 
 
+@numba.njit(cache=True)
+def largest_star(
+    indptr: np.ndarray, vertex_idx: np.ndarray
+) -> int:  # pragma: no cover - compiled
+    """Most tets around any of ``vertex_idx`` (CSR ``indptr``), at least 1: the
+    size of the per-vertex scratch of the colour-class drivers."""
+    out = 1
+    for v in vertex_idx:
+        out = max(out, indptr[v + 1] - indptr[v])
+    return out
+
+
 @numba.njit(cache=True, inline="always")
 def others_of(
     tets: np.ndarray, t: int, k: int

@@ -32,7 +32,13 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import corner_radius_ratio, corner_volume6, longest_edge2, others_of
+from .kernels import (
+    corner_radius_ratio,
+    corner_volume6,
+    largest_star,
+    longest_edge2,
+    others_of,
+)
 from .quality import radius_ratios
 from .topology import (
     TET_EDGES,
@@ -313,9 +319,7 @@ def _sweep_kernel(
     tet, so a class moves in parallel with the same result as one by one.
     ``outcome[i]`` is the code of ``class_idx[i]``.
     """
-    max_star = 1
-    for v in class_idx:
-        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    max_star = largest_star(indptr, class_idx)
     for c in range(len(class_ptr) - 1):
         for i in numba.prange(class_ptr[c], class_ptr[c + 1]):
             link = np.empty((max_star, 3), dtype=np.int64)

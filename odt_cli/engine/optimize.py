@@ -31,6 +31,7 @@ from .kernels import (
     corner_quality,
     corner_radius_ratio,
     corner_volume6,
+    largest_star,
     others_of,
     rho_and_gradient,
 )
@@ -330,9 +331,7 @@ def _optimize_kernel(
 ) -> int:  # pragma: no cover - compiled
     """Optimise colour class after colour class; within a class no two vertices
     share a tet, so they move in parallel without seeing each other."""
-    max_star = 1
-    for v in class_idx:
-        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    max_star = largest_star(indptr, class_idx)
     moved = np.zeros(len(class_idx), dtype=np.bool_)
     for c in range(len(class_ptr) - 1):
         for i in numba.prange(class_ptr[c], class_ptr[c + 1]):
@@ -692,9 +691,7 @@ def _polish_rho_kernel(
 ) -> int:  # pragma: no cover - compiled
     """Polish colour class after colour class; within a class no two vertices share
     a tet, so they move in parallel without seeing each other."""
-    max_star = 1
-    for v in class_idx:
-        max_star = max(max_star, indptr[v + 1] - indptr[v])
+    max_star = largest_star(indptr, class_idx)
     moved = np.zeros(len(class_idx), dtype=np.bool_)
     for c in range(len(class_ptr) - 1):
         lo, hi = class_ptr[c], class_ptr[c + 1]
