@@ -247,15 +247,8 @@ def flip_to_delaunay(
     """
     state = _prepare(points, tets, locked, neighbors)
     m = state[1].shape[0]
-    if max_flips is None:
-        max_flips = 20 * m
-    if max_flips < 0:
-        raise ValueError(f"max_flips must be >= 0, got {max_flips}")
-    if guard_metric is not None and guard_metric not in METRICS:
-        raise ValueError(
-            f"guard_metric must be None or one of {METRICS}, got {guard_metric!r}"
-        )
-    guard = -1 if guard_metric is None else METRICS.index(guard_metric)
+    max_flips = _flip_budget(max_flips, m)
+    guard = _guard_id(guard_metric)
     pts, t, nbr, lk, parent, alive, free, ctr = _allocate(*state)
     t, nbr, lk, parent, alive, counts = _delaunay_kernel(
         pts,
@@ -266,7 +259,7 @@ def flip_to_delaunay(
         alive,
         free,
         ctr,
-        int(max_flips),
+        max_flips,
         guard,
         float(guard_floor),
     )
@@ -392,16 +385,10 @@ def flip_to_quality(
             raise ValueError(f"floor must be finite, got {floor}")
     if skip_above is not None and not np.isfinite(skip_above):
         raise ValueError(f"skip_above must be finite, got {skip_above}")
-    if guard_metric is not None and guard_metric not in METRICS:
-        raise ValueError(
-            f"guard_metric must be None or one of {METRICS}, got {guard_metric!r}"
-        )
+    guard = _guard_id(guard_metric)
     state = _prepare(points, tets, locked, neighbors)
     m = state[1].shape[0]
-    if max_flips is None:
-        max_flips = 20 * m
-    if max_flips < 0:
-        raise ValueError(f"max_flips must be >= 0, got {max_flips}")
+    max_flips = _flip_budget(max_flips, m)
     if candidate_mask is None:
         cand = np.ones(m, dtype=np.bool_)
     else:
@@ -428,8 +415,8 @@ def flip_to_quality(
         np.nan if floor is None else float(floor),
         np.inf if skip_above is None else float(skip_above),
         int(max_passes),
-        int(max_flips),
-        -1 if guard_metric is None else METRICS.index(guard_metric),
+        max_flips,
+        guard,
         float(guard_floor),
     )
     return _compact(t, nbr, lk, parent, alive, ctr[0], counts)
@@ -437,6 +424,26 @@ def flip_to_quality(
 
 # --------------------------------------------------------------------------------
 # numpy glue
+
+
+def _flip_budget(max_flips: int | None, m: int) -> int:
+    """``max_flips``, by default 20 flips per tet; refuses a negative one."""
+    if max_flips is None:
+        return 20 * m
+    if max_flips < 0:
+        raise ValueError(f"max_flips must be >= 0, got {max_flips}")
+    return int(max_flips)
+
+
+def _guard_id(guard_metric: str | None) -> int:
+    """The kernels' index of ``guard_metric`` in :data:`METRICS`, -1 for none."""
+    if guard_metric is None:
+        return -1
+    if guard_metric not in METRICS:
+        raise ValueError(
+            f"guard_metric must be None or one of {METRICS}, got {guard_metric!r}"
+        )
+    return METRICS.index(guard_metric)
 
 
 def _prepare(
