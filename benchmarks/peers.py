@@ -43,6 +43,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -490,18 +491,37 @@ def run_tetgen(
     exe = tetgen_executable()
     if exe is None:
         raise FileNotFoundError("tetgen executable not found on PATH")
-    run = PeerRun("tetgen", str(in_path), str(out_path))
+
+    def command(src: TetMesh, tmp: Path) -> tuple[list[str], Path]:
+        _write_tetgen(tmp / "mesh.1", src)
+        return [exe, switches, str(tmp / "mesh.1")], tmp / "mesh.2"
+
+    return _run_program("tetgen", in_path, out_path, command, _read_tetgen)
+
+
+def _run_program(
+    name: str,
+    in_path: str | Path,
+    out_path: str | Path,
+    command: Callable[[TetMesh, Path], tuple[list[str], Path]],
+    read_result: Callable[[Path], TetMesh],
+) -> PeerRun:
+    """Run a peer program on files in a temporary folder, timed by stage.
+
+    ``command(mesh, folder)`` writes the program's input there and returns its
+    argument list and the path ``read_result(path)`` reads the result from.
+    """
+    run = PeerRun(name, str(in_path), str(out_path))
     start = time.perf_counter()
     src = read_tet_mesh(in_path)
     run.read_seconds = time.perf_counter() - start
     run.points_in, run.tets_in = len(src.points), len(src.tets)
     with tempfile.TemporaryDirectory() as tmp:
-        stem = Path(tmp) / "mesh.1"
-        _write_tetgen(stem, src)
+        cmd, result_path = command(src, Path(tmp))
         start = time.perf_counter()
-        subprocess.run([exe, switches, str(stem)], check=True, capture_output=True)
+        subprocess.run(cmd, check=True, capture_output=True)
         run.optimise_seconds = time.perf_counter() - start
-        result = _read_tetgen(Path(tmp) / "mesh.2")
+        result = read_result(result_path)
     run.points_out, run.tets_out = len(result.points), len(result.tets)
     start = time.perf_counter()
     write_tet_mesh(out_path, result)
@@ -598,27 +618,16 @@ def run_cgal(in_path: str | Path, out_path: str | Path) -> PeerRun:
     exe = cgal_executable()
     if exe is None:
         raise FileNotFoundError("CGAL remeshing driver unavailable (g++, libcgal-dev)")
-    run = PeerRun("cgal", str(in_path), str(out_path))
-    start = time.perf_counter()
-    src = read_tet_mesh(in_path)
-    run.read_seconds = time.perf_counter() - start
-    run.points_in, run.tets_in = len(src.points), len(src.tets)
-    edges = src.points[src.tets[:, _FACE_PAIRS[:, 0]]]
-    edges = edges - src.points[src.tets[:, _FACE_PAIRS[:, 1]]]
-    target = float(np.linalg.norm(edges, axis=2).mean())
-    with tempfile.TemporaryDirectory() as tmp:
-        src_file, dst_file = Path(tmp) / "in.mesh", Path(tmp) / "out.mesh"
-        _write_medit(src_file, src)
-        start = time.perf_counter()
-        cmd = [exe, str(src_file), str(dst_file), repr(target), str(CGAL_ITERATIONS)]
-        subprocess.run(cmd, check=True, capture_output=True)
-        run.optimise_seconds = time.perf_counter() - start
-        result = _read_medit(dst_file)
-    run.points_out, run.tets_out = len(result.points), len(result.tets)
-    start = time.perf_counter()
-    write_tet_mesh(out_path, result)
-    run.write_seconds = time.perf_counter() - start
-    return run
+
+    def command(src: TetMesh, tmp: Path) -> tuple[list[str], Path]:
+        edges = src.points[src.tets[:, _FACE_PAIRS[:, 0]]]
+        edges = edges - src.points[src.tets[:, _FACE_PAIRS[:, 1]]]
+        target = float(np.linalg.norm(edges, axis=2).mean())
+        _write_medit(tmp / "in.mesh", src)
+        cmd = [exe, str(tmp / "in.mesh"), str(tmp / "out.mesh"), repr(target)]
+        return [*cmd, str(CGAL_ITERATIONS)], tmp / "out.mesh"
+
+    return _run_program("cgal", in_path, out_path, command, _read_medit)
 
 
 RUNNERS = {"gmsh": run_gmsh, "mmg": run_mmg, "tetgen": run_tetgen, "cgal": run_cgal}
