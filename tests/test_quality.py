@@ -225,3 +225,21 @@ def test_best_apex_of_known_triangles():
     assert got[0] == pytest.approx(1.0, abs=1e-9)  # the regular tet
     assert got[1] < 0.05  # nothing on a 0.5-degree needle is any good
     assert got[1] >= grid_best_apex(needle) - 1e-3
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 40))
+def test_vertex_min_matches_a_direct_loop(seed: int, n: int) -> None:
+    from odt_cli.engine.kernels import vertex_min
+
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, 60))
+    tets = rng.integers(0, n, size=(m, 4))
+    q = rng.normal(size=m)
+    mask = rng.random(m) < 0.6
+    expected = np.full(n, np.inf)
+    for t in range(m):
+        if mask[t]:
+            for v in tets[t]:
+                expected[v] = min(expected[v], q[t])
+    assert np.array_equal(vertex_min(tets, q, mask, n), expected)

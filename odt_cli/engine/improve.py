@@ -42,7 +42,13 @@ import numpy.typing as npt
 
 from .boundary import slide_constraints
 from .invariants import violations
-from .kernels import METRIC_IDS, face_rho_bounds, inverted_and_flat, tet_qualities
+from .kernels import (
+    METRIC_IDS,
+    face_rho_bounds,
+    inverted_and_flat,
+    tet_qualities,
+    vertex_min,
+)
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
@@ -218,6 +224,11 @@ POLISH_STEPS = 2
 # A polish round's mean flips are skipped once the previous round's flipped
 # fewer than this fraction of the tets (cube, 57k tets: 487, 30, 10, 6 flips).
 POLISH_FLIP_SKIP = 0.002
+# The polish's mean flips start only from tets below this radius ratio: a flip
+# among good tets rarely raises the mean (cube_445k: 7.7 -> 6.5-7.2 s in-process,
+# mean 0.9002 either way; on the five Gmsh-style meshes and ten re-meshed ones the
+# mean moved by at most 0.0001; 0.7 cost cube 0.0008).
+POLISH_FLIP_START_BELOW = 0.8
 
 # Tets below this radius ratio count as "bad" in the account of what remains.
 BAD_RHO = 0.1
@@ -641,10 +652,8 @@ def _worst_first(
 ) -> IndexArray:
     """The movable vertices of the ``bad`` tets, worst first: each vertex's key is
     the worst quality ``q`` among its bad tets."""
-    vs = np.unique(tets[bad])
-    vs = vs[movable[vs]]
-    worst = np.full(len(movable), np.inf)
-    np.minimum.at(worst, tets[bad].reshape(-1), np.repeat(q[bad], 4))
+    worst = vertex_min(tets, q, bad, len(movable))
+    vs = np.flatnonzero(movable & (worst < np.inf))
     return vs[np.argsort(worst[vs], kind="stable")]
 
 
@@ -778,8 +787,7 @@ def _polish_round(
     """
     flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
     q = state.qualities(opt_metric)
-    star_min = np.full(len(state.points), np.inf)
-    np.minimum.at(star_min, state.tets.reshape(-1), np.repeat(q, 4))
+    star_min = vertex_min(state.tets, q, np.ones(len(q), np.bool_), len(state.points))
     vs = np.flatnonzero(movable & (star_min < opts.polish_below))
     floor = max(float(q.min()), opts.worst_floor)
     # the moves make no dihedral angle worse than 30 degrees (or the worst there
@@ -813,6 +821,7 @@ def _polish_round(
             metric=flip_metric,
             objective="sum",
             floor=floor,
+            skip_above=POLISH_FLIP_START_BELOW,
             guard_metric="min_sine",
             guard_floor=smallest,
         )
@@ -849,19 +858,24 @@ def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:
 
 
 def _snapshot(state: _State) -> _State:
+    """A saved state: it shares the arrays, which are only ever replaced, never
+    changed in place (every engine function returns new ones), and their measured
+    qualities (445k tets: 0.2 s of copies and a dozen re-measures saved)."""
     return _State(
-        state.points.copy(),
-        state.tets.copy(),
-        state.locked.copy(),
-        state.neighbors.copy(),
-        state.parent.copy(),
+        state.points,
+        state.tets,
+        state.locked,
+        state.neighbors,
+        state.parent,
+        _measured=dict(state._measured),
     )
 
 
 def _restore(state: _State, saved: _State) -> None:
-    state.points, state.tets = saved.points.copy(), saved.tets.copy()
-    state.locked, state.neighbors = saved.locked.copy(), saved.neighbors.copy()
-    state.parent = saved.parent.copy()
+    state.points, state.tets = saved.points, saved.tets
+    state.locked, state.neighbors = saved.locked, saved.neighbors
+    state.parent = saved.parent
+    state._measured.update(saved._measured)
 
 
 def _rank(in_min: float, rho_min: float, rho_mean: float) -> tuple[int, float]:

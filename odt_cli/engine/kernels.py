@@ -266,6 +266,25 @@ def tet_qualities(
 
 
 @numba.njit(cache=True)
+def vertex_min(
+    tets: np.ndarray, q: np.ndarray, mask: np.ndarray, n: int
+) -> np.ndarray:  # pragma: no cover - compiled
+    """Smallest ``q`` over each vertex's tets with ``mask`` set (inf elsewhere).
+
+    ``np.minimum.at(out, tets[mask].ravel(), np.repeat(q[mask], 4))`` without its
+    temporaries, and ~30 times faster at 445k tets.
+    """
+    out = np.full(n, np.inf)
+    for t in range(tets.shape[0]):
+        if mask[t]:
+            for k in range(4):
+                v = tets[t, k]
+                if q[t] < out[v]:
+                    out[v] = q[t]
+    return out
+
+
+@numba.njit(cache=True)
 def fill_stars(flat: np.ndarray, indptr: np.ndarray) -> np.ndarray:  # pragma: no cover
     """Tet of each (vertex, slot) entry, bucketed by vertex (counting sort)."""
     fill = indptr[:-1].copy()
