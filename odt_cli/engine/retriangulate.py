@@ -259,6 +259,7 @@ def flip_to_delaunay(
         alive,
         free,
         ctr,
+        _violating_faces(pts, t, nbr, lk, int(ctr[0])),
         max_flips,
         guard,
         float(guard_floor),
@@ -399,6 +400,7 @@ def flip_to_quality(
     cap = t.shape[0]
     cand_cap = np.zeros(cap, dtype=np.bool_)
     cand_cap[:m] = cand
+    metric_id = METRICS.index(metric)
     t, nbr, lk, parent, alive, counts = _quality_kernel(
         pts,
         t,
@@ -409,7 +411,8 @@ def flip_to_quality(
         free,
         ctr,
         cand_cap,
-        METRICS.index(metric),
+        _initial_qualities(pts, t, int(ctr[0]), metric_id),
+        metric_id,
         OBJECTIVES.index(objective),
         float(min_gain),
         np.nan if floor is None else float(floor),
@@ -501,32 +504,31 @@ def _allocate(
     return pts, t, nb, lk, parent, alive, free, ctr
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _allocate_kernel(
     tets: IndexArray, nbr: IndexArray, locked: BoolArray, cap: int
 ) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray]:
     """The arrays of :func:`_allocate`; a face locked on either side is locked on
-    both."""
+    both.  Each slot is written by one thread, from the inputs only."""
     m = tets.shape[0]
     t = np.zeros((cap, 4), dtype=np.int64)
     nb = np.full((cap, 4), -1, dtype=np.int64)
     lk = np.zeros((cap, 4), dtype=np.bool_)
     parent = np.full(cap, -1, dtype=np.int64)
     alive = np.zeros(cap, dtype=np.bool_)
-    for i in range(m):
+    for i in numba.prange(m):
         for k in range(4):
             t[i, k] = tets[i, k]
-            nb[i, k] = nbr[i, k]
-            lk[i, k] = locked[i, k]
+            o = nbr[i, k]
+            nb[i, k] = o
+            lock = locked[i, k]
+            if not lock and o >= 0:
+                for j in range(4):
+                    if nbr[o, j] == i and locked[o, j]:
+                        lock = True
+            lk[i, k] = lock
         parent[i] = i
         alive[i] = True
-    for i in range(m):
-        for k in range(4):
-            o = nb[i, k]
-            if lk[i, k] and o >= 0:
-                for j in range(4):
-                    if nb[o, j] == i:
-                        lk[o, j] = True
     return t, nb, lk, parent, alive
 
 
@@ -554,7 +556,7 @@ def _compact(
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _compact_kernel(
     tets: IndexArray,
     nbr: IndexArray,
@@ -573,7 +575,7 @@ def _compact_kernel(
     out_nb = np.empty((count, 4), dtype=np.int64)
     out_lk = np.empty((count, 4), dtype=np.bool_)
     out_parent = np.empty(count, dtype=np.int64)
-    for i in range(n_used):
+    for i in numba.prange(n_used):
         r = remap[i]
         if r < 0:
             continue
@@ -1329,6 +1331,22 @@ def _violating_apex(
     return e if ins > INSPHERE_EPS else -1
 
 
+@numba.njit(cache=True, parallel=True)
+def _violating_faces(
+    points: FloatArray, tets: IndexArray, nbr: IndexArray, lk: BoolArray, m: int
+) -> BoolArray:
+    """Unlocked faces ``(t, k)`` (``t`` the lower-numbered side) whose other apex is
+    strictly inside the circumsphere of ``t``: the Delaunay loop's first stack,
+    found on both cores (the flip loop itself is serial)."""
+    out = np.zeros((m, 4), dtype=np.bool_)
+    for t in numba.prange(m):
+        for k in range(4):
+            o = nbr[t, k]
+            if o > t and not lk[t, k] and _violating_apex(points, tets, t, k, o) >= 0:
+                out[t, k] = True
+    return out
+
+
 @numba.njit(cache=True)
 def _delaunay_kernel(
     points: FloatArray,
@@ -1339,11 +1357,15 @@ def _delaunay_kernel(
     alive: BoolArray,
     free: IndexArray,
     ctr: IndexArray,
+    violating: BoolArray,
     max_flips: int,
     guard: int,
     guard_floor: float,
 ) -> tuple[IndexArray, IndexArray, BoolArray, IndexArray, BoolArray, IndexArray]:
-    """Joe's flip loop; ``guard`` >= 0 also vetoes flips lowering that metric."""
+    """Joe's flip loop; ``guard`` >= 0 also vetoes flips lowering that metric.
+
+    ``violating``: :func:`_violating_faces` of the input, the faces the stack
+    starts with (in tet order, as a serial scan would push them)."""
     counts = np.zeros(_N_KINDS, dtype=np.int64)
     m = ctr[0]
     stack = np.empty((2 * m + 16, 2), dtype=np.int64)
@@ -1351,8 +1373,7 @@ def _delaunay_kernel(
     sp = _I64(0)
     for t in range(m):
         for k in range(4):
-            o = nbr[t, k]
-            if o > t and not lk[t, k] and _violating_apex(points, tets, t, k, o) >= 0:
+            if violating[t, k]:
                 stack = _push(stack, sp, t, k)
                 sp += 1
     # non-Delaunay faces that admitted no flip; retried after other flips
@@ -1629,6 +1650,20 @@ def _read_triangles(
         n_todo += 2
 
 
+@numba.njit(cache=True, parallel=True)
+def _initial_qualities(
+    points: FloatArray, tets: IndexArray, m: int, metric: int
+) -> FloatArray:
+    """:func:`_quality` of the first ``m`` tets, zeros up to the capacity: the
+    quality loop's starting values, measured on both cores."""
+    qual = np.zeros(tets.shape[0], dtype=np.float64)
+    for t in numba.prange(m):
+        qual[t] = _quality(
+            points, metric, tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
+        )
+    return qual
+
+
 @numba.njit(cache=True)
 def _quality_kernel(
     points: FloatArray,
@@ -1640,6 +1675,7 @@ def _quality_kernel(
     free: IndexArray,
     ctr: IndexArray,
     cand: BoolArray,
+    initial: FloatArray,
     metric: int,
     objective: int,
     min_gain: float,
@@ -1659,11 +1695,7 @@ def _quality_kernel(
     """
     counts = np.zeros(_N_KINDS, dtype=np.int64)
     cap = tets.shape[0]
-    qual = np.zeros(cap, dtype=np.float64)
-    for t in range(ctr[0]):
-        qual[t] = _quality(
-            points, metric, tets[t, 0], tets[t, 1], tets[t, 2], tets[t, 3]
-        )
+    qual = initial
     if floor != floor:
         floor = np.inf if ctr[0] > 0 else 0.0
         for t in range(ctr[0]):
