@@ -374,6 +374,12 @@ def test_locked_face_is_never_removed(kind: str) -> None:
     one_sided[0, 3] = True  # face 012 of tet 0 omits its local vertex 3
     assert flip_to_delaunay(points, tets, one_sided).n_flips == 0
     assert flip_to_quality(points, tets, one_sided).n_flips == 0
+    # and on the other side only
+    other_side = nbr < 0
+    other_side[1, int(np.flatnonzero(~np.isin(tets[1], tets[0]))[0])] = True
+    assert flip_to_delaunay(points, tets, other_side).n_flips == 0
+    assert flip_to_quality(points, tets, other_side).n_flips == 0
+    assert flip_to_delaunay(points, tets, nbr < 0).n_flips == 1  # unlocked: it flips
 
 
 def octahedron(dz: float) -> tuple[np.ndarray, np.ndarray]:
