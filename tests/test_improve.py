@@ -228,3 +228,66 @@ def test_overshooting_odt_moves_are_shortened_not_discarded():
     assert rho.min() >= rho_in.min() - 1e-12
     assert rho.mean() > rho_in.mean() + 0.08
     assert "best cycle" not in res.stop_reason
+
+
+def icosahedron_star(offset: np.ndarray) -> TetMesh:
+    """A free vertex at ``offset`` from the centre of a fixed icosahedron, joined
+    to its 20 faces."""
+    from scipy.spatial import ConvexHull
+
+    g = (1 + 5**0.5) / 2
+    ico = np.array([[s1, s2 * g, 0.0] for s1 in (-1, 1) for s2 in (-1, 1)])
+    ico = np.vstack([ico, np.roll(ico, 1, axis=1), np.roll(ico, 2, axis=1)])
+    faces = ConvexHull(ico).simplices
+    points = np.vstack([ico, offset[None, :]])
+    return TetMesh.from_arrays(points, np.column_stack([faces, np.full(20, 12)]))
+
+
+def _state_of(mesh: TetMesh):  # type: ignore[no-untyped-def]
+    from odt_cli.engine import improve as engine
+
+    order = engine._WorkOrder.of(mesh)
+    return order, order.state(mesh, None), mesh.free_vertex_mask[order.perm]
+
+
+def test_last_resort_keeps_a_move_that_clears_every_angle() -> None:
+    from odt_cli.engine import improve as engine
+    from odt_cli.engine.quality import dihedral_angles
+
+    mesh = icosahedron_star(np.array([0.0, 0.0, 0.0]))
+    centred = np.degrees(dihedral_angles(mesh.points[mesh.tets]))
+    assert centred.min() > 30.0 and centred.max() < 150.0  # reachable
+    mesh = icosahedron_star(np.array([1.1, 0.2, 0.1]))
+    angles = np.degrees(dihedral_angles(mesh.points[mesh.tets]))
+    assert angles.min() < 30.0  # the precondition: an angle to clear
+    order, state, movable = _state_of(mesh)
+    rho_before = radius_ratios(mesh.points[mesh.tets]).min()
+    engine._last_resort(state, movable)
+    out = order.mesh(mesh, state)
+    tp = out.points[out.tets]
+    angles = np.degrees(dihedral_angles(tp))
+    assert angles.min() >= 30.0 and angles.max() <= 150.0
+    rho = radius_ratios(tp)
+    assert rho.min() >= min(rho_before, engine.LAST_RESORT_RHO) - 1e-9
+    assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) > 0).all()
+    assert np.array_equal(out.points[:12], mesh.points[:12])  # the shell is fixed
+
+
+def test_last_resort_is_undone_where_an_angle_stays() -> None:
+    from odt_cli.engine import improve as engine
+
+    # the same star plus a fixed sliver glued on a face: nothing can lift it
+    base = icosahedron_star(np.array([1.1, 0.2, 0.1]))
+    tets = np.asarray(base.tets)
+    face = tets[0][tets[0] != 12]
+    pts = np.asarray(base.points)
+    c = pts[face].mean(axis=0)
+    outward = c / np.linalg.norm(c)
+    apex = c + 0.02 * outward  # nearly flat over that face, all four fixed
+    mesh = TetMesh.from_arrays(
+        np.vstack([pts, apex]), np.vstack([tets, np.append(face, 13)[None, :]])
+    )
+    order, state, movable = _state_of(mesh)
+    before = state.points
+    engine._last_resort(state, movable)
+    assert state.points is before  # restored: the saved arrays themselves

@@ -669,6 +669,8 @@ DIHEDRAL_RHO_FLOOR = 0.4
 # The dihedral finish guards the radius ratio at this (where it was higher); its
 # flips' measure trades the dihedral sine against the same floor.
 DIHEDRAL_FINISH_RHO = DIHEDRAL_REPAIR / SINE_RHO_WEIGHT
+# The last resort's guard (see _polish): a hair above DIHEDRAL_RHO_FLOOR.
+LAST_RESORT_RHO = DIHEDRAL_RHO_FLOOR + 0.002
 
 
 def _polish(
@@ -734,32 +736,54 @@ def _polish(
         DIHEDRAL_MEAN_COST,
         DIHEDRAL_RHO_FLOOR,
     )
+    # the last angles below 30 degrees: vertex moves that may lower the radius
+    # ratio to just above its floor (instead of the finish's 0.45), kept only if
+    # no angle below 30 degrees is left (sphere_0.85: 28.5 -> 30.1 degrees, worst
+    # radius ratio 0.406 -> 0.402; where an angle stays, as on the medium sphere's
+    # 28.3 -> 29.7, the better radius ratio is kept)
+    stage(lambda: _last_resort(state, movable), DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
 
 
-def _dihedral_finish(state: _State, movable: BoolArray) -> None:
+def _last_resort(state: _State, movable: BoolArray) -> None:
+    """:func:`_dihedral_finish` guarded at ``LAST_RESORT_RHO``, moves only; undone
+    unless every dihedral angle ends within 30-150 degrees."""
+    saved = _snapshot(state)
+    _dihedral_finish(state, movable, LAST_RESORT_RHO, flips=False)
+    if (state.qualities("dihedral") < DIHEDRAL_REPAIR).any():
+        _restore(state, saved)
+
+
+def _dihedral_finish(
+    state: _State,
+    movable: BoolArray,
+    rho_guard: float = DIHEDRAL_FINISH_RHO,
+    *,
+    flips: bool = True,
+) -> None:
     """Raise the dihedral angles still below 30 degrees (``DIHEDRAL_REPAIR``).
 
     The dihedral sine of their free vertices' stars is maximised with the radius
-    ratio guarded at ``DIHEDRAL_FINISH_RHO`` (where it was higher): the combined
-    measure of the earlier repairs stops where a star's worst radius ratio, not
-    the angle, is its minimum.  Flips first, maximising ``min_sine_rho`` (the
-    sine, unless the radius ratio falls below about 0.45).
+    ratio guarded at ``rho_guard`` (where it was higher): the combined measure of
+    the earlier repairs stops where a star's worst radius ratio, not the angle,
+    is its minimum.  With ``flips``, flips first, maximising ``min_sine_rho``
+    (the sine, unless the radius ratio falls below about 0.45).
     """
     target = DIHEDRAL_REPAIR
     for _ in range(2):
         bad = state.qualities("dihedral") < target
         if not bad.any():
             return
-        state.flipped(
-            flip_to_quality(
-                state.points,
-                state.tets,
-                state.locked,
-                neighbors=state.neighbors,
-                metric="min_sine_rho",
-                candidate_mask=bad,
+        if flips:
+            state.flipped(
+                flip_to_quality(
+                    state.points,
+                    state.tets,
+                    state.locked,
+                    neighbors=state.neighbors,
+                    metric="min_sine_rho",
+                    candidate_mask=bad,
+                )
             )
-        )
         q = state.qualities("dihedral")
         bad = q < target
         vs = _worst_first(state.tets, q, bad, movable)
@@ -771,7 +795,7 @@ def _dihedral_finish(state: _State, movable: BoolArray) -> None:
             vs,
             metric="dihedral",
             guard="radius_ratio",
-            guard_floor=DIHEDRAL_FINISH_RHO,
+            guard_floor=rho_guard,
             slide=state.slide,
         ).points
 
