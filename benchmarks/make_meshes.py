@@ -23,6 +23,7 @@ Usage
     python benchmarks/make_meshes.py                      # medium set
     python benchmarks/make_meshes.py --sizes small,medium,large
     python benchmarks/make_meshes.py --out /tmp/meshes --format vtu,mesh
+    python benchmarks/make_meshes.py --scales 0.85,0.9,1.1,1.25 --out /tmp/remeshed
 """
 
 from __future__ import annotations
@@ -363,6 +364,34 @@ def _parse_list(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
     return list(dict.fromkeys(items))
 
 
+def _parse_scales(text: str) -> list[float]:
+    """Parse ``--scales``: positive factors, in the given order, without duplicates."""
+    try:
+        factors = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"scales must be numbers, got {text!r}"
+        ) from None
+    if not factors or any(not 0.2 <= f <= 5.0 for f in factors):
+        raise argparse.ArgumentTypeError(f"scales must lie in 0.2..5, got {text!r}")
+    return list(dict.fromkeys(factors))
+
+
+def scaled(spec: MeshSpec, factor: float) -> MeshSpec:
+    """``spec`` with its element size times ``factor`` (the tet count goes like
+    ``factor**-3``), written as ``NAME_FACTOR.msh`` unless ``factor`` is 1."""
+    if factor == 1.0:
+        return spec
+    stem = spec.filename.removesuffix(".msh")
+    return MeshSpec(
+        f"{stem}_{factor:g}.msh",
+        spec.build,
+        spec.size_max * factor,
+        spec.size_class,
+        f"{spec.note}, element size x{factor:g}".lstrip(", "),
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point.
 
@@ -392,6 +421,13 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated size classes: small, medium, large (default medium)",
     )
     parser.add_argument(
+        "--scales",
+        type=_parse_scales,
+        default=[1.0],
+        help="comma-separated factors on each mesh's element size; a factor other "
+        "than 1 writes NAME_FACTOR.msh, the same geometry re-meshed (default 1)",
+    )
+    parser.add_argument(
         "--format",
         type=lambda s: _parse_list(s, EXTRA_FORMATS, "format"),
         default=[],
@@ -399,7 +435,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    specs = [s for s in SPECS if s.size_class in args.sizes]
+    specs = [
+        scaled(s, f) for s in SPECS if s.size_class in args.sizes for f in args.scales
+    ]
     header = (
         f"{'file':<26} {'points':>9} {'tets':>9} {'bnd tris':>9} "
         f"{'tri gamma':>9} {'seconds':>8}"

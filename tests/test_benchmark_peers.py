@@ -3,6 +3,7 @@ they are installed (TetGen, CGAL); the peers themselves are skipped otherwise.""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -69,3 +70,18 @@ def test_peer_gives_a_valid_mesh_of_the_same_volume(peer: str, tmp_path: Path) -
         np.linalg.det(got.points[got.tets][:, 1:] - got.points[got.tets][:, :1])
     )
     np.testing.assert_allclose(volume.sum() / 6.0, 1.0, rtol=1e-9)  # the unit cube
+
+
+def test_make_meshes_scales_name_and_size_the_re_meshed_variants() -> None:
+    pytest.importorskip("gmsh")
+    make_meshes = pytest.importorskip("make_meshes")
+    cube = next(s for s in make_meshes.SPECS if s.filename == "cube.msh")
+    assert make_meshes.scaled(cube, 1.0) is cube
+    finer = make_meshes.scaled(cube, 0.85)
+    assert finer.filename == "cube_0.85.msh"
+    assert finer.size_max == pytest.approx(cube.size_max * 0.85)
+    assert finer.build is cube.build and finer.size_class == cube.size_class
+    assert make_meshes._parse_scales("0.85,1.25,0.85") == [0.85, 1.25]
+    for bad in ("0", "x", "", "9"):
+        with pytest.raises(argparse.ArgumentTypeError, match="scales"):
+            make_meshes._parse_scales(bad)
