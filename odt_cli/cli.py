@@ -1240,10 +1240,33 @@ def _make_folder(folder: Path) -> None:
         ) from None
 
 
+def _kernels_cached() -> bool:
+    """Whether numba's cache holds the ODT sweep kernel (false on a first run, or
+    after an upgrade: every kernel then compiles, about a minute in all)."""
+    from .engine.odt import _sweep_kernel
+
+    cache: Any = getattr(_sweep_kernel, "_cache", None)  # numba's FunctionCache
+    try:
+        return Path(cache._cache_file._index_path).exists()
+    except AttributeError:  # another numba's layout: no note rather than a crash
+        return True
+
+
+def _compile_note(console: Any, quiet: bool) -> None:
+    if not quiet and not _kernels_cached():
+        console.print(
+            "first run: compiling the engine's kernels (about a minute, once; "
+            "later runs load them from numba's cache)",
+            style="dim",
+        )
+
+
 def _single(task: _Task, *, quiet: bool, cycles: int) -> _Outcome:
     """Run one IN OUT task here: bad input exits 2, a bug propagates to ``run``."""
     console = _console()
     show = not quiet and console.is_terminal
+    if task.kind == "improve":
+        _compile_note(console, quiet)
     try:
         with _progress(console, cycles, show) as advance:
             return _TASKS[task.kind](task, advance)
@@ -1320,6 +1343,8 @@ def _run_batch(
     lines: list[str] = []
     csv_rows: list[dict[str, Any]] = []
     n, finished = len(tasks), 0
+    if tasks and tasks[0].kind == "improve":
+        _compile_note(_console(), quiet)
     try:
         for outcome, now in _in_order(runner.run(tasks), n):
             if now:

@@ -192,3 +192,27 @@ def test_sample_meshes_are_readable():
             assert mesh.n_tets > 1000
             tp = mesh.points[mesh.tets]
             assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) >= 0).all()
+
+
+@pytest.mark.parametrize(
+    ("cached", "extra", "noted"),
+    [(False, (), True), (True, (), False), (False, ("--quiet",), False)],
+)
+def test_first_run_says_the_kernels_compile(
+    small_msh, tmp_path, monkeypatch, cached, extra, noted
+):
+    monkeypatch.setattr(cli, "_kernels_cached", lambda: cached)
+    out = tmp_path / "out.vtu"
+    result = invoke("improve", str(small_msh), str(out), "--cycles", "1", *extra)
+    assert result.exit_code == 0, result.stderr
+    assert ("compiling the engine's kernels" in result.stderr) == noted
+    assert "compiling" not in result.stdout
+
+
+def test_kernels_cached_finds_numba_s_index_of_a_compiled_kernel():
+    from odt_cli.engine.odt import _sweep_kernel, smooth_odt
+
+    mesh = carved_two_region(200, seed=3)
+    smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask)  # compiles or loads
+    assert _sweep_kernel.signatures
+    assert cli._kernels_cached()  # numba wrote (or had) its index file
