@@ -224,11 +224,12 @@ POLISH_STEPS = 2
 # A polish round's mean flips are skipped once the previous round's flipped
 # fewer than this fraction of the tets (cube, 57k tets: 487, 30, 10, 6 flips).
 POLISH_FLIP_SKIP = 0.002
-# The polish's mean flips start only from tets below this quality (of the chosen
-# measure, 1 for the regular tet): a flip among good tets rarely raises the mean
-# (cube_445k: 7.7 -> 6.5-7.2 s in-process, mean 0.9002 either way; on the five
-# Gmsh-style meshes and ten re-meshed ones the mean moved by at most 0.0001; 0.7
-# cost cube 0.0008).
+# With the radius ratio (the default measure), the polish's mean flips start only
+# from tets below this: a flip among good tets rarely raises the mean (cube_445k:
+# 7.7 -> 6.5-7.2 s in-process, mean 0.9002 either way; on the five Gmsh-style
+# meshes and ten re-meshed ones the mean moved by at most 0.0001; 0.7 cost cube
+# 0.0008).  Not with the other measures: with --quality dihedral it left
+# two_materials at 23.3 degrees instead of 30.1.
 POLISH_FLIP_START_BELOW = 0.8
 
 # Tets below this radius ratio count as "bad" in the account of what remains.
@@ -846,7 +847,9 @@ def _polish_round(
             metric=flip_metric,
             objective="sum",
             floor=floor,
-            skip_above=POLISH_FLIP_START_BELOW,
+            skip_above=POLISH_FLIP_START_BELOW
+            if flip_metric == "radius_ratio"
+            else None,
             guard_metric="min_sine",
             guard_floor=smallest,
         )
