@@ -1788,6 +1788,39 @@ def _guard_holds(
     return True
 
 
+@numba.njit(cache=True, inline="always")
+def _new_tets_pass(
+    points: FloatArray,
+    metric: int,
+    newv: IndexArray,
+    n_new: int,
+    by_sum: bool,
+    lo: float,
+    shift: float,
+    target: float,
+    q_new: FloatArray,
+) -> bool:
+    """Score the ``n_new`` tets of ``newv`` into ``q_new``; whether a quality
+    flip may make them, stopping at the first that rules it out.
+
+    "min": every new tet above ``lo``.  "sum": every one at least ``lo``, and
+    the sum of ``q - shift`` above ``target`` (each tet not scored yet counted at
+    its best, ``_QMAX``), so a flip that cannot reach it is dropped early.
+    """
+    acc = 0.0
+    for s in range(n_new):
+        q = _tet_quality(points, metric, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3])
+        q_new[s] = q
+        acc += q - shift
+        if by_sum:
+            ok = q >= lo and acc + (n_new - 1 - s) * (_QMAX - shift) > target
+        else:
+            ok = q > lo
+        if not ok:
+            return False
+    return True
+
+
 @numba.njit(cache=True)
 def _quality_sweep(
     points: FloatArray,
@@ -1867,25 +1900,22 @@ def _quality_sweep(
                 lim = min(q_t, q_o) + min_gain
                 lo = min(min(q_t, q_o), floor)
                 need = s_old + total / count + min_gain
-                acc = 0.0
-                ok = True
                 for s in range(3):
                     x = (k + 1 + s) % 4
                     for r in range(4):
                         newv[s, r] = tets[t, r]
                     newv[s, x] = e
-                    q = _tet_quality(
-                        points, metric, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
-                    )
-                    q_new[s] = q
-                    acc += q
-                    if by_sum:
-                        ok = q >= lo and acc + (2 - s) * _QMAX > need
-                    else:
-                        ok = q > lim
-                    if not ok:
-                        break
-                if not ok:
+                if not _new_tets_pass(
+                    points,
+                    metric,
+                    newv,
+                    3,
+                    by_sum,
+                    lo if by_sum else lim,
+                    0.0,
+                    need,
+                    q_new,
+                ):
                     continue
                 old[0] = t
                 old[1] = o
@@ -1922,21 +1952,9 @@ def _quality_sweep(
                     mu = 0.0
                     lo = q_old + min_gain
                     target = 0.0
-                acc = 0.0
-                ok = True
-                for s in range(n_new):
-                    q = _tet_quality(
-                        points, metric, newv[s, 0], newv[s, 1], newv[s, 2], newv[s, 3]
-                    )
-                    q_new[s] = q
-                    acc += q - mu
-                    if by_sum:
-                        ok = q >= lo and acc + (n_new - 1 - s) * (_QMAX - mu) > target
-                    else:
-                        ok = q > lo
-                    if not ok:
-                        break
-                if not ok:
+                if not _new_tets_pass(
+                    points, metric, newv, n_new, by_sum, lo, mu, target, q_new
+                ):
                     continue
                 for s in range(n):
                     old[2 * s] = su[s]
