@@ -21,7 +21,7 @@ find_package(Threads REQUIRED)
 file(GLOB ODT_CORE_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/csrc/*.cpp")
 nanobind_add_module(_core NB_STATIC ${ODT_CORE_SOURCES})
 target_compile_options(_core PRIVATE
-  $<$<CXX_COMPILER_ID:GNU,Clang>:-O3 -Wall -Wextra -fno-math-errno>)
+  $<$<CXX_COMPILER_ID:GNU,Clang>:-O3 -Wall -Wextra -fno-math-errno -ffp-contract=off>)
 # no -ffast-math: the kernels must give the numba engine's results bit for bit
 target_link_libraries(_core PRIVATE Threads::Threads)
 

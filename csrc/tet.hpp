@@ -1,0 +1,152 @@
+// Per-tet figures of one tet given by its four corners (the numba helpers of
+// kernels.py), inline so every kernel evaluates a star without allocating.
+// The vectorised numpy versions in odt_cli/engine/quality.py are the reference
+// they are tested against.  Same operations in the same order as the numba
+// code, so the results agree bit for bit (no -ffast-math, no FMA contraction).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+
+#include "arrays.hpp"
+
+namespace odt {
+
+// Metric ids (kernels.METRIC_IDS): radius ratio, dihedral (min sine),
+// mean ratio, combined (the worse of radius ratio and min sine).
+enum Metric : int { RADIUS_RATIO = 0, DIHEDRAL = 1, MEAN_RATIO = 2, COMBINED = 3 };
+
+// Six times the signed volume of (p0, p1, p2, p3).
+inline double corner_volume6(const double* p0, const double* p1, const double* p2,
+                             const double* p3) {
+  const double ax = p1[0] - p0[0], ay = p1[1] - p0[1], az = p1[2] - p0[2];
+  const double bx = p2[0] - p0[0], by = p2[1] - p0[1], bz = p2[2] - p0[2];
+  const double cx = p3[0] - p0[0], cy = p3[1] - p0[1], cz = p3[2] - p0[2];
+  return ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx);
+}
+
+// rho = 3 D^2 / (S |N|) as in quality.radius_ratios; 0 if flat; at most 1.
+inline double corner_radius_ratio(const double* p0, const double* p1, const double* p2,
+                                  const double* p3) {
+  const double ax = p1[0] - p0[0], ay = p1[1] - p0[1], az = p1[2] - p0[2];
+  const double bx = p2[0] - p0[0], by = p2[1] - p0[1], bz = p2[2] - p0[2];
+  const double cx = p3[0] - p0[0], cy = p3[1] - p0[1], cz = p3[2] - p0[2];
+  const double bcx = by * cz - bz * cy, bcy = bz * cx - bx * cz, bcz = bx * cy - by * cx;
+  const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
+  const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
+  const double d = ax * bcx + ay * bcy + az * bcz;
+  const double la = ax * ax + ay * ay + az * az;
+  const double lb = bx * bx + by * by + bz * bz;
+  const double lc = cx * cx + cy * cy + cz * cz;
+  const double nx = la * bcx + lb * cax + lc * abx;
+  const double ny = la * bcy + lb * cay + lc * aby;
+  const double nz = la * bcz + lb * caz + lc * abz;
+  // doubled face areas: the three at p0 are |ab|, |bc|, |ca|; the far one from p1
+  const double ux = p2[0] - p1[0], uy = p2[1] - p1[1], uz = p2[2] - p1[2];
+  const double vx = p3[0] - p1[0], vy = p3[1] - p1[1], vz = p3[2] - p1[2];
+  const double fx = uy * vz - uz * vy, fy = uz * vx - ux * vz, fz = ux * vy - uy * vx;
+  const double s = 0.5 * (std::sqrt(abx * abx + aby * aby + abz * abz) +
+                          std::sqrt(bcx * bcx + bcy * bcy + bcz * bcz) +
+                          std::sqrt(cax * cax + cay * cay + caz * caz) +
+                          std::sqrt(fx * fx + fy * fy + fz * fz));
+  const double denom = s * std::sqrt(nx * nx + ny * ny + nz * nz);
+  if (denom <= 0.0) return 0.0;
+  const double rho = 3.0 * d * d / denom;
+  return std::min(rho, 1.0);
+}
+
+// Square of the longest edge.
+inline double longest_edge2(const double* p0, const double* p1, const double* p2,
+                            const double* p3) {
+  const double* ends[6][2] = {{p0, p1}, {p0, p2}, {p0, p3}, {p1, p2}, {p1, p3}, {p2, p3}};
+  double best = 0.0;
+  for (auto& e : ends) {
+    const double* a = e[0];
+    const double* b = e[1];
+    const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+    const double d = dx * dx + dy * dy + dz * dz;
+    if (d > best) best = d;
+  }
+  return best;
+}
+
+inline double doubled_area(const double* a, const double* b, const double* c) {
+  const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
+  const double wx = c[0] - a[0], wy = c[1] - a[1], wz = c[2] - a[2];
+  const double cx = uy * wz - uz * wy, cy = uz * wx - ux * wz, cz = ux * wy - uy * wx;
+  return std::sqrt(cx * cx + cy * cy + cz * cz);
+}
+
+inline double edge_length(const double* a, const double* b) {
+  const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+  return std::sqrt(dx * dx + dy * dy + dz * dz);
+}
+
+// Smallest sine of the six dihedral angles over that of the regular tet:
+// sin(theta_e) = 3 |V| l_e / (2 A_i A_j); signed, negative when inverted.
+inline double corner_min_sine(const double* p0, const double* p1, const double* p2,
+                              const double* p3) {
+  const double vol6 = corner_volume6(p0, p1, p2, p3);
+  const double a0 = doubled_area(p1, p2, p3);
+  const double a1 = doubled_area(p0, p2, p3);
+  const double a2 = doubled_area(p0, p1, p3);
+  const double a3 = doubled_area(p0, p1, p2);
+  if (a0 <= 0.0 || a1 <= 0.0 || a2 <= 0.0 || a3 <= 0.0) return 0.0;
+  const double v = std::fabs(vol6);
+  double best = v * edge_length(p2, p3) / (a0 * a1);
+  best = std::min(best, v * edge_length(p1, p3) / (a0 * a2));
+  best = std::min(best, v * edge_length(p1, p2) / (a0 * a3));
+  best = std::min(best, v * edge_length(p0, p3) / (a1 * a2));
+  best = std::min(best, v * edge_length(p0, p2) / (a1 * a3));
+  best = std::min(best, v * edge_length(p0, p1) / (a2 * a3));
+  best /= 2.0 * std::sqrt(2.0) / 3.0;
+  return vol6 > 0 ? best : -best;
+}
+
+// 12 (3 V)^(2/3) / sum l^2, signed: negative when inverted.
+inline double corner_mean_ratio(const double* p0, const double* p1, const double* p2,
+                                const double* p3) {
+  const double vol = corner_volume6(p0, p1, p2, p3) / 6.0;
+  const double* ends[6][2] = {{p0, p1}, {p0, p2}, {p0, p3}, {p1, p2}, {p1, p3}, {p2, p3}};
+  double l2 = 0.0;
+  for (auto& e : ends) {
+    const double* a = e[0];
+    const double* b = e[1];
+    l2 += (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
+          (a[2] - b[2]) * (a[2] - b[2]);
+  }
+  if (l2 <= 0.0) return 0.0;
+  const double c = std::cbrt(3.0 * std::fabs(vol));
+  const double q = 12.0 * c * c / l2;
+  return vol > 0 ? q : -q;
+}
+
+inline double signed_rho(const double* p0, const double* p1, const double* p2,
+                         const double* p3) {
+  const double q = corner_radius_ratio(p0, p1, p2, p3);
+  return corner_volume6(p0, p1, p2, p3) > 0 ? q : -q;
+}
+
+// Quality by metric id, negative when inverted.
+inline double corner_quality(int metric, const double* p0, const double* p1,
+                             const double* p2, const double* p3) {
+  if (metric == DIHEDRAL) return corner_min_sine(p0, p1, p2, p3);
+  if (metric == MEAN_RATIO) return corner_mean_ratio(p0, p1, p2, p3);
+  if (metric == COMBINED)
+    return std::min(corner_min_sine(p0, p1, p2, p3), signed_rho(p0, p1, p2, p3));
+  return signed_rho(p0, p1, p2, p3);
+}
+
+// The corners of tet t other than local k, ordered so that (corner k, a, b, c)
+// is an even permutation (same orientation).
+inline void others_of(Tets tets, index_t t, int k, index_t& a, index_t& b, index_t& c) {
+  const index_t* q = tets[t];
+  switch (k) {
+    case 0: a = q[1]; b = q[2]; c = q[3]; break;
+    case 1: a = q[0]; b = q[3]; c = q[2]; break;
+    case 2: a = q[0]; b = q[1]; c = q[3]; break;
+    default: a = q[0]; b = q[2]; c = q[1]; break;
+  }
+}
+
+}  // namespace odt
