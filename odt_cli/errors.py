@@ -25,3 +25,8 @@ class MeshWriteError(OdtError):
 
 class UsageError(OdtError):
     """The command line asks for something that cannot be done."""
+
+
+class CoreMissingError(OdtError):
+    """The compiled core (``odt_cli.engine._core``) is missing or was built for
+    another Python: the install did not build it, or the environment changed."""

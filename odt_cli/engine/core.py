@@ -1,0 +1,62 @@
+"""The compiled core, loaded once, and the thread budget its kernels use.
+
+Every engine module calls the C++ kernels through :data:`core` (the nanobind
+extension ``_core``, built from ``csrc/`` when ``pip install .`` runs).  If it
+cannot be imported, :func:`load` raises :class:`CoreMissingError` with one line
+that says why and how to rebuild; nothing is ever compiled at run time.
+
+Kernels that run in parallel take a ``threads`` argument: :func:`threads` gives
+the budget, set by ``--threads`` / ``ODT_THREADS`` through :func:`set_threads`,
+by default the cores this process may use.  Results do not depend on it.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from types import ModuleType
+
+from ..errors import CoreMissingError
+
+_threads: int | None = None
+
+
+def load() -> ModuleType:
+    """Return the ``_core`` extension, or raise :class:`CoreMissingError`."""
+    try:
+        from . import _core
+    except ImportError as err:
+        py = f"{sys.version_info.major}.{sys.version_info.minor}"
+        raise CoreMissingError(
+            f"odt's compiled core is missing or was built for another Python "
+            f"(this is Python {py}: {err}); reinstall with `pip install .` from "
+            "odt's source folder, which needs a C++17 compiler (g++ or clang++)"
+        ) from None
+    return _core
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def threads() -> int:
+    """The kernels' thread budget: :func:`set_threads`'s, else ``ODT_THREADS``,
+    else :func:`available_cores`."""
+    if _threads is not None:
+        return _threads
+    env = os.environ.get("ODT_THREADS", "").strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    return available_cores()
+
+
+def set_threads(n: int | None) -> None:
+    """Set the thread budget (``None`` or 0: back to the default)."""
+    global _threads
+    if n is not None and n < 0:
+        raise ValueError(f"threads must be >= 0, got {n}")
+    _threads = n or None
