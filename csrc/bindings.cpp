@@ -11,6 +11,7 @@
 
 #include "arrays.hpp"
 #include "measures.hpp"
+#include "sweep.hpp"
 
 namespace nb = nanobind;
 using odt::index_t;
@@ -78,9 +79,65 @@ void bind_measures(nb::module_& m) {
       "Smallest q over each vertex's tets with mask set (inf elsewhere).");
 }
 
+// --------------------------------------------------------------------- sweep
+void bind_sweep(nb::module_& m) {
+  m.def(
+      "odt_sweep",
+      [](PointsInOut& points, const TetsIn& tets, const In<index_t, nb::ndim<1>>& indptr,
+         const In<index_t, nb::ndim<1>>& indices, const In<index_t, nb::ndim<1>>& class_ptr,
+         const In<index_t, nb::ndim<1>>& class_idx, const In<double, nb::ndim<1>>& density,
+         bool use_guard, double guard, int threads) {
+        require(indptr.shape(0) == points.shape(0) + 1, "odt_sweep: indptr needs n + 1");
+        require(density.shape(0) == 0 || density.shape(0) == tets.shape(0),
+                "odt_sweep: density needs one value per tet (or none)");
+        auto [out, view] = new_vec<std::int8_t>(static_cast<index_t>(class_idx.shape(0)));
+        {
+          nb::gil_scoped_release release;
+          odt::odt_sweep(points_view(points), tets_view(tets), vec_view(indptr),
+                         vec_view(indices), vec_view(class_ptr), vec_view(class_idx),
+                         vec_view(density), odt::SweepOptions{use_guard, guard, threads},
+                         view);
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("indptr"), nb::arg("indices"),
+      nb::arg("class_ptr"), nb::arg("class_idx"), nb::arg("density"),
+      nb::arg("use_guard"), nb::arg("guard"), nb::arg("threads"),
+      "Gauss-Seidel ODT sweep over colour classes; points move in place. Returns "
+      "the outcome code of each class_idx entry.");
+  m.def(
+      "odt_targets",
+      [](const PointsIn& points, const TetsIn& tets, const In<index_t, nb::ndim<1>>& indptr,
+         const In<index_t, nb::ndim<1>>& indices, const In<double, nb::ndim<1>>& density,
+         const In<index_t, nb::ndim<1>>& vertex_idx, int threads) {
+        require(indptr.shape(0) == points.shape(0) + 1, "odt_targets: indptr needs n + 1");
+        require(density.shape(0) == 0 || density.shape(0) == tets.shape(0),
+                "odt_targets: density needs one value per tet (or none)");
+        const index_t p = static_cast<index_t>(vertex_idx.shape(0));
+        for (index_t i = 0; i < p; ++i)
+          require(0 <= vertex_idx.data()[i] && vertex_idx.data()[i] < static_cast<index_t>(points.shape(0)),
+                  "odt_targets: vertex index out of range");
+        double* data = new double[static_cast<std::size_t>(3 * (p > 0 ? p : 1))];
+        nb::capsule owner(data, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+        Out<double> out(data, {static_cast<std::size_t>(p), 3}, owner);
+        {
+          nb::gil_scoped_release release;
+          odt::odt_targets(points_view(points), tets_view(tets), vec_view(indptr),
+                           vec_view(indices), vec_view(density), vec_view(vertex_idx), data,
+                           threads);
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("indptr"), nb::arg("indices"),
+      nb::arg("density"), nb::arg("vertex_idx"), nb::arg("threads"),
+      "(p, 3) ODT positions of vertex_idx: formula (5), or the density-weighted "
+      "minimiser.");
+}
+
 }  // namespace
 
 NB_MODULE(_core, m) {
   m.doc() = "odt's compiled kernels (C++17); see csrc/ for one file per concern.";
   bind_measures(m);
+  bind_sweep(m);
 }

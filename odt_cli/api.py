@@ -30,6 +30,7 @@ def improve(
     options: Any = None,
     *,
     edge_length: float | None = None,
+    size_field: npt.ArrayLike | str | None = None,
     **option_kwargs: Any,
 ) -> Any:
     """Improve a tetrahedral mesh; return the improved mesh, of the same kind.
@@ -46,6 +47,10 @@ def improve(
         :class:`~odt_cli.engine.improve.ImproveOptions`).
     edge_length : float, optional
         Target edge length when ``mesh`` is a surface (see :func:`generate`).
+    size_field : (n,) array or str, optional
+        A target element size per vertex, or the name of a point-data array of
+        ``mesh`` holding one; by default (``sizing="input"``) the input's own
+        sizes are kept.
 
     Returns
     -------
@@ -77,7 +82,15 @@ def improve(
         tet_mesh = _generate_tets(mesh, edge_length=edge_length)
     else:
         tet_mesh = as_tetmesh(mesh)
-    result = run_improve(tet_mesh, options)
+    if isinstance(size_field, str):
+        if size_field not in tet_mesh.point_data:
+            names = ", ".join(sorted(tet_mesh.point_data)) or "none"
+            raise InvalidMeshError(
+                f"no point-data array {size_field!r} to take sizes from "
+                f"(the mesh has: {names})"
+            )
+        size_field = tet_mesh.point_data[size_field]
+    result = run_improve(tet_mesh, options, size_field=size_field)
     if kind == "tetmesh":
         return result.mesh
     return _export(result.mesh, kind, with_quality=True)

@@ -633,3 +633,70 @@ def read_surface(
     faces = np.concatenate(tris).astype(np.int64)
     uniq, inverse = np.unique(points, axis=0, return_inverse=True)
     return uniq, inverse.reshape(-1)[faces]
+
+
+# point-data names read as a size field when a .vtu/.vtk holds several arrays
+SIZE_NAMES = ("size", "sizes", "h", "metric", "target_size")
+
+
+def read_size_field(path: str | os.PathLike[str]) -> npt.NDArray[np.float64]:
+    """Read one target size per vertex from a file (``odt improve --sizing FILE``).
+
+    ``.sol``: an MMG/Medit ASCII solution with one scalar per vertex
+    (``SolAtVertices``, type 1).  A mesh file (``.vtu``, ``.vtk``, ...): its one
+    scalar point-data array, or the one named as in :data:`SIZE_NAMES`.  Values
+    are returned as read; :func:`odt_cli.engine.sizing.check_sizes` checks them
+    against the mesh.
+
+    Raises
+    ------
+    MeshReadError
+        The file is missing, not a scalar field, or malformed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshReadError(f"{path}: no such file")
+    if _suffix(path) == ".sol":
+        return _read_sol(path)
+    mesh = read_mesh(path)
+    scalars = {
+        k: np.asarray(v, dtype=np.float64).reshape(len(v), -1)[:, 0]
+        for k, v in mesh.point_data.items()
+        if np.asarray(v).ndim == 1 or np.asarray(v).shape[1:] == (1,)
+    }
+    named = [k for k in scalars if k.lower() in SIZE_NAMES]
+    if len(scalars) == 1:
+        return next(iter(scalars.values()))
+    if len(named) == 1:
+        return scalars[named[0]]
+    found = ", ".join(sorted(scalars)) or "none"
+    raise MeshReadError(
+        f"{path}: expected one scalar point-data array (or one named "
+        f"{'/'.join(SIZE_NAMES)}) as the size field, found: {found}"
+    )
+
+
+def _read_sol(path: Path) -> npt.NDArray[np.float64]:
+    try:
+        tokens = path.read_text(encoding="ascii", errors="strict").split()
+    except (OSError, UnicodeDecodeError) as err:
+        raise MeshReadError(
+            f"{path}: cannot read it as an ASCII MMG .sol file ({err})"
+        ) from None
+    lowered = [t.lower() for t in tokens]
+    if "solatvertices" not in lowered:
+        raise MeshReadError(f"{path}: no SolAtVertices section (not an MMG .sol?)")
+    i = lowered.index("solatvertices")
+    try:
+        n, n_sol, kind = int(tokens[i + 1]), int(tokens[i + 2]), int(tokens[i + 3])
+        if n_sol != 1 or kind != 1:
+            raise MeshReadError(
+                f"{path}: expected one scalar solution per vertex (types '1 1'), "
+                f"found {n_sol} solution(s) of type {kind}"
+            )
+        values = np.array(tokens[i + 4 : i + 4 + n], dtype=np.float64)
+    except (IndexError, ValueError) as err:
+        raise MeshReadError(f"{path}: malformed SolAtVertices section ({err})") from None
+    if len(values) != n:
+        raise MeshReadError(f"{path}: SolAtVertices lists {n} values, found {len(values)}")
+    return values

@@ -60,6 +60,12 @@ def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, An
             "interface_faces": summary.interface_faces,
             "embedded_faces": summary.embedded_faces,
             "free_vertices": summary.free_vertices,
+            "edge_length": {
+                "min": summary.edge_length_min,
+                "median": summary.edge_length_median,
+                "max": summary.edge_length_max,
+            },
+            "size_spread": summary.size_spread,
             "histogram": {
                 "radius_ratio_edges": [float(e) for e in HISTOGRAM_EDGES],
                 "counts": list(summary.histogram),
@@ -140,14 +146,33 @@ def render_improve(
             f"{s.tets:,}",
         )
     console.print(table)
+    size = (extra or {}).get("sizes")
     for key, value in (extra or {}).items():
-        console.print(f"{key}: {_esc(value)}", highlight=False)
+        if key != "sizes":
+            console.print(f"{key}: {_esc(value)}", highlight=False)
+    if size:
+        console.print(f"sizes: {_esc(size)}", highlight=False)
 
 
 def _esc(text: str) -> str:
     from rich.markup import escape
 
     return escape(text)
+
+
+def size_line(size: Any) -> str:
+    """The Table-1 print's line for the sizes (``ImproveResult.size``)."""
+    if size is None:
+        return ""
+    kept = {"input": "the input's", "field": "the size field's"}.get(
+        size.sizing, "the input's (not kept: --sizing uniform)"
+    )
+    return (
+        f"{kept} sizes, h_after/h_target median {size.ratio_median:.3f} "
+        f"(5-95 %: {size.ratio_p5:.3f}-{size.ratio_p95:.3f}), "
+        f"{100 * size.moved_share:.1f} % of vertices changed size by > "
+        f"{100 * size.moved_above:.0f} %"
+    )
 
 
 def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, Any]:
@@ -161,6 +186,7 @@ def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, An
         "rolled_back": list(result.rolled_back),
         "bad": result.bad.as_dict() if result.bad is not None else None,
         "boundary_shift": result.boundary_shift,
+        "size": result.size.as_dict() if result.size is not None else None,
         "cycles": [record.as_dict() for record in result.history],
     }
 

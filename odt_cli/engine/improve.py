@@ -54,6 +54,14 @@ from .odt import SmoothResult, smooth_odt
 from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, summarize
 from .retriangulate import SINE_RHO_WEIGHT, flip_to_delaunay, flip_to_quality
+from .sizing import (
+    SIZING_CHOICES,
+    SizeReport,
+    check_sizes,
+    input_sizes,
+    size_report,
+    tet_density,
+)
 from .topology import TET_FACES, locality_order
 
 logger = logging.getLogger(__name__)
@@ -125,6 +133,11 @@ class ImproveOptions:
         also move, in their tangent plane and at most this far (in the mesh's
         units): the boundary moves by at most this (Hausdorff distance), its faces
         stay the same (0: curved vertices stay).
+    sizing : {"input", "uniform"}
+        ``"input"``: the ODT moves keep the input's element sizes (density-
+        weighted ODT with the sizes :func:`sizing.input_sizes` estimates, or the
+        ``size_field`` given to :func:`improve`); ``"uniform"``: the paper's
+        formula (5) as printed, whose optimum is a mesh of uniform size.
     smooth_guard : float, optional
         Refuse ODT moves that leave a star's minimum radius ratio below both its
         old value and this (``None``: every legal move, as the paper does).  With
@@ -151,8 +164,13 @@ class ImproveOptions:
     boundary: str = "fixed"
     slide_tolerance: float = 0.0
     smooth_guard: float | None = None
+    sizing: str = "input"
 
     def __post_init__(self) -> None:
+        if self.sizing not in SIZING_CHOICES:
+            raise ValueError(
+                f"sizing must be one of {list(SIZING_CHOICES)}, got {self.sizing!r}"
+            )
         if self.boundary not in ("fixed", "slide"):
             raise ValueError(
                 f"boundary must be 'fixed' or 'slide', got {self.boundary!r}"
@@ -276,6 +294,8 @@ class ImproveResult:
     # bound on the Hausdorff distance between the input's boundary and the output's
     # (flat-facet and crease sliding keep the geometry exactly)
     boundary_shift: float = 0.0
+    # the output's sizes against the target (the input's own with "uniform")
+    size: SizeReport | None = None
 
 
 @dataclass
@@ -288,6 +308,8 @@ class _State:
     neighbors: IndexArray
     parent: IndexArray  # into the tets of the input mesh
     slide: SlideConstraints | None = None
+    # target size per working vertex (None: the paper's uniform formula (5))
+    sizes: FloatArray | None = None
     # metric -> (points, tets it was measured on, qualities); the arrays are only
     # ever replaced, never changed in place, so identity tells a fresh value
     _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
@@ -360,6 +382,7 @@ def improve(
     options: ImproveOptions | None = None,
     *,
     on_cycle: Callable[[CycleRecord], None] | None = None,
+    size_field: npt.ArrayLike | None = None,
 ) -> ImproveResult:
     """Improve ``mesh`` by alternating ODT smoothing and re-triangulation.
 
@@ -369,6 +392,10 @@ def improve(
     options : ImproveOptions, optional
     on_cycle : callable, optional
         Called with each cycle's :class:`CycleRecord`.
+    size_field : (n,) float64, optional
+        A target size per vertex (a solver's estimator, an MMG ``.sol``): the
+        moves follow it instead of the input's own sizes.  Not with
+        ``sizing="uniform"``.
 
     Returns
     -------
@@ -380,6 +407,14 @@ def improve(
     """
     opts = options or ImproveOptions()
     start = time.perf_counter()
+    if size_field is not None and opts.sizing == "uniform":
+        raise ValueError("a size_field needs sizing='input', not 'uniform'")
+    if size_field is not None:
+        target = check_sizes(size_field, mesh.n_points, "size_field")
+        sizing_name = "field"
+    else:
+        target = input_sizes(mesh.points, mesh.tets)
+        sizing_name = opts.sizing
     rng = np.random.default_rng(opts.seed)
     before = summarize(mesh, threshold=opts.threshold)
     order = _WorkOrder.of(mesh)
@@ -393,6 +428,7 @@ def improve(
     # the quality phase may also move the boundary vertices that can slide
     q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
     state = order.state(mesh, work_slide)
+    state.sizes = target[order.perm] if sizing_name != "uniform" else None
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
     last_good = _snapshot(state)
@@ -514,6 +550,7 @@ def improve(
         rolled_back=rolled_back,
         bad=bad,
         boundary_shift=float(shift.max()) if len(shift) else 0.0,
+        size=size_report(final.points, final.tets, target, sizing_name),
     )
 
 
@@ -569,6 +606,7 @@ def _cycle(
         fallback=opts.fallback,
         min_quality=smooth_guard,
         rng=rng,
+        density=None if state.sizes is None else tet_density(state.sizes, state.tets),
     )
     state.points = smooth.points
     n_flips = state.flipped(

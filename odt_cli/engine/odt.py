@@ -28,17 +28,10 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import (
-    corner_radius_ratio,
-    corner_volume6,
-    largest_star,
-    longest_edge2,
-    others_of,
-)
+from . import core
 from .quality import radius_ratios
 from .topology import (
     TET_EDGES,
@@ -53,6 +46,8 @@ IndexArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 logger = logging.getLogger(__name__)
+
+_core = core.load()
 
 # Edges of TET_EDGES that touch local vertex v, for s_v = sum |x_v - x_k|^2.
 _VERTEX_EDGES = np.array([[0, 1, 2], [0, 3, 4], [1, 3, 5], [2, 4, 5]])
@@ -206,126 +201,44 @@ def check_moves(
 # the shorter steps).
 GUARD_SHORTENINGS = 3
 
-# Outcome codes of the compiled sweep, per vertex.
+# Outcome codes of the compiled sweep, per vertex (csrc/sweep.hpp).
 _MOVED, _ILLEGAL, _GUARDED, _STAYED = 0, 1, 2, 3
 
+_NO_DENSITY = np.empty(0, dtype=np.float64)
 
-@numba.njit(cache=True)
-def _sweep_vertex(
-    points: np.ndarray,
-    tets: np.ndarray,
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    v: int,
-    use_guard: bool,
-    guard: float,
-    link: np.ndarray,
-) -> int:  # pragma: no cover - compiled
-    """Formula (5) for one vertex, the container test, volumes, optional guard.
 
-    Moves ``points[v]`` in place when legal; returns the outcome code.  ``link``
-    is scratch of at least the star's size.
+def _density_arg(density: FloatArray | None, n_tets: int) -> FloatArray:
+    if density is None:
+        return _NO_DENSITY
+    rho = np.ascontiguousarray(density, dtype=np.float64)
+    if rho.shape != (n_tets,):
+        raise ValueError(f"density needs one value per tet ({n_tets}), got {rho.shape}")
+    return rho
+
+
+def weighted_targets(
+    points: FloatArray,
+    tets: IndexArray,
+    vertex_idx: IndexArray,
+    density: FloatArray | None,
+    stars: tuple[IndexArray, IndexArray] | None = None,
+) -> FloatArray:
+    """Return the ODT position of every vertex of ``vertex_idx`` (compiled).
+
+    With ``density`` None this is formula (5) (as :func:`odt_targets`); with one
+    density per tet it is the minimiser of the density-weighted energy
+    ``sum_j rho_j |T_j| L_j / 20`` (see ``csrc/sweep.cpp`` and docs/method.md).
     """
-    start, stop = indptr[v], indptr[v + 1]
-    n = stop - start
-    vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
-    omega = 0.0
-    gx = gy = gz = 0.0
-    lo0 = lo1 = lo2 = np.inf
-    hi0 = hi1 = hi2 = -np.inf
-    for j in range(n):
-        t = indices[start + j]
-        k = 0
-        while tets[t, k] != v:
-            k += 1
-        a, b, c = others_of(tets, t, k)
-        link[j, 0], link[j, 1], link[j, 2] = a, b, c
-        ax, ay, az = points[a, 0] - vx, points[a, 1] - vy, points[a, 2] - vz
-        bx, by, bz = points[b, 0] - vx, points[b, 1] - vy, points[b, 2] - vz
-        cx, cy, cz = points[c, 0] - vx, points[c, 1] - vy, points[c, 2] - vz
-        omega += (
-            ax * (by * cz - bz * cy)
-            - ay * (bx * cz - bz * cx)
-            + az * (bx * cy - by * cx)
-        ) / 6.0
-        # grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
-        ux, uy, uz = bx - ax, by - ay, bz - az
-        wx, wy, wz = cx - ax, cy - ay, cz - az
-        s = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz
-        s += cx * cx + cy * cy + cz * cz
-        gx += (uz * wy - uy * wz) * s / 6.0
-        gy += (ux * wz - uz * wx) * s / 6.0
-        gz += (uy * wx - ux * wy) * s / 6.0
-        lo0 = min(lo0, ax, bx, cx)
-        hi0 = max(hi0, ax, bx, cx)
-        lo1 = min(lo1, ay, by, cy)
-        hi1 = max(hi1, ay, by, cy)
-        lo2 = min(lo2, az, bz, cz)
-        hi2 = max(hi2, az, bz, cz)
-    if not omega > 0.0:
-        return _STAYED
-    # formula (5)'s step, relative to x like the box
-    dx = -gx / (2.0 * omega)
-    dy = -gy / (2.0 * omega)
-    dz = -gz / (2.0 * omega)
-    # step 2a: the container (bounding box of the star's outer vertices)
-    if not (lo0 <= dx <= hi0 and lo1 <= dy <= hi1 and lo2 <= dz <= hi2):
-        return _ILLEGAL
-    x_new = np.empty(3)
-    # step 2b: signed volumes at x*, and the guard on the star's worst quality;
-    # a guarded move is shortened (1/2, 1/4, 1/8 of the step) before it is refused
-    q_before = np.inf
-    if use_guard:
-        for j in range(n):
-            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-            q_before = min(q_before, corner_radius_ratio(points[v], pa, pb, pc))
-    frac = 1.0
-    for attempt in range(GUARD_SHORTENINGS + 1):
-        x_new[0], x_new[1], x_new[2] = vx + frac * dx, vy + frac * dy, vz + frac * dz
-        q_after = np.inf
-        for j in range(n):
-            pa, pb, pc = points[link[j, 0]], points[link[j, 1]], points[link[j, 2]]
-            vol6 = corner_volume6(x_new, pa, pb, pc)
-            if vol6 <= 6.0 * VOLUME_EPS * longest_edge2(x_new, pa, pb, pc) ** 1.5:
-                if attempt == 0:
-                    return _ILLEGAL
-                q_after = -1.0
-                break
-            if use_guard:
-                q_after = min(q_after, corner_radius_ratio(x_new, pa, pb, pc))
-        if not use_guard or q_after >= min(q_before, guard):
-            points[v, 0], points[v, 1], points[v, 2] = x_new[0], x_new[1], x_new[2]
-            return _MOVED
-        frac *= 0.5
-    return _GUARDED
-
-
-@numba.njit(cache=True, parallel=True)
-def _sweep_kernel(
-    points: np.ndarray,
-    tets: np.ndarray,
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    class_ptr: np.ndarray,
-    class_idx: np.ndarray,
-    use_guard: bool,
-    guard: float,
-    outcome: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Gauss-Seidel sweep over colour classes: formula (5) and its legality.
-
-    ``points`` is updated in place class after class, so each vertex sees the
-    new positions of the classes before it; no two vertices of a class share a
-    tet, so a class moves in parallel with the same result as one by one.
-    ``outcome[i]`` is the code of ``class_idx[i]``.
-    """
-    max_star = largest_star(indptr, class_idx)
-    for c in range(len(class_ptr) - 1):
-        for i in numba.prange(class_ptr[c], class_ptr[c + 1]):
-            link = np.empty((max_star, 3), dtype=np.int64)
-            outcome[i] = _sweep_vertex(
-                points, tets, indptr, indices, class_idx[i], use_guard, guard, link
-            )
+    indptr, indices = stars if stars is not None else vertex_tets(tets, len(points))
+    return _core.odt_targets(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+        indptr,
+        indices,
+        _density_arg(density, len(tets)),
+        np.ascontiguousarray(vertex_idx, dtype=np.int64),
+        core.threads(),
+    )
 
 
 @dataclass(frozen=True)
@@ -366,6 +279,7 @@ def smooth_odt(
     fallback: str = "chaos-bfgs",
     min_quality: float | None = None,
     rng: np.random.Generator | int | None = None,
+    density: FloatArray | None = None,
 ) -> SmoothResult:
     """Move every movable vertex to its ODT position (5), legally.
 
@@ -388,6 +302,10 @@ def smooth_odt(
         legal move, as the paper does.
     rng : numpy Generator, int or None
         Seeds the chaos search.
+    density : (m,) float64, optional
+        A density per tet: the moves minimise the density-weighted energy
+        instead of (4) (see :func:`weighted_targets`); ``None`` is the paper's
+        formula (5).  The legality check and the fallback are the same.
 
     Returns
     -------
@@ -408,17 +326,17 @@ def smooth_odt(
         class_ptr, class_idx = color_class_arrays(
             tets, len(pts), vertex_idx, (indptr, indices)
         )
-        outcome = np.empty(len(class_idx), dtype=np.int8)
-        _sweep_kernel(
+        outcome = _core.odt_sweep(
             pts,
-            tets,
+            np.ascontiguousarray(tets, dtype=np.int64),
             indptr,
             indices,
             class_ptr,
             class_idx,
+            _density_arg(density, len(tets)),
             min_quality is not None,
             min_quality or 0.0,
-            outcome,
+            core.threads(),
         )
         illegal_idx = np.sort(class_idx[outcome == _ILLEGAL])
         totals[0] = np.count_nonzero(outcome == _MOVED)
@@ -436,7 +354,16 @@ def smooth_odt(
     else:
         entries = star_entries(indptr, indices, tets, vertex_idx)
         new, counts = _move_batch(
-            pts, tets, indptr, indices, vertex_idx, entries, fallback, min_quality, gen
+            pts,
+            tets,
+            indptr,
+            indices,
+            vertex_idx,
+            entries,
+            fallback,
+            min_quality,
+            gen,
+            density,
         )
         new = _undo_inversions(pts, new, tets, vertex_idx)
         counts[0] = int(
@@ -467,8 +394,12 @@ def _move_batch(
     fallback: str,
     min_quality: float | None,
     gen: np.random.Generator,
+    density: FloatArray | None = None,
 ) -> tuple[FloatArray, npt.NDArray[np.int64]]:
-    targets = odt_targets(pts, tets, batch, entries)
+    if density is None:
+        targets = odt_targets(pts, tets, batch, entries)
+    else:
+        targets = weighted_targets(pts, tets, batch, density, (indptr, indices))
     inside = container_mask(pts, tets, entries, targets)
     check = check_moves(pts, tets, entries, targets)
     legal = inside & check.legal

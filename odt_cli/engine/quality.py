@@ -201,6 +201,12 @@ class QualitySummary:
     embedded_faces: int
     free_vertices: int
     histogram: tuple[int, ...]
+    # edge lengths, and the spread of per-vertex size (mean edge length at each
+    # vertex): its 95th over its 5th percentile (1 for a uniform mesh)
+    edge_length_min: float = 0.0
+    edge_length_median: float = 0.0
+    edge_length_max: float = 0.0
+    size_spread: float = 1.0
 
     def as_dict(self) -> dict[str, object]:
         """Return the plain fields (for tests and custom reports)."""
@@ -265,8 +271,17 @@ def summarize_arrays(
     (or the mesh is large); the numpy measures of this module otherwise, which
     are also the reference the kernel is tested against.
     """
+    from .sizing import unique_edges
+
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]
+    edges = unique_edges(tets)
+    lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
+    used = np.bincount(edges.ravel(), minlength=len(points)) > 0
+    total = np.bincount(edges.ravel(), np.repeat(lengths, 2), minlength=len(points))
+    count = np.bincount(edges.ravel(), minlength=len(points))
+    per_vertex = total[used] / count[used]
+    p5, p95 = np.quantile(per_vertex, [0.05, 0.95]) if len(per_vertex) else (1, 1)
     dih_min, dih_max, mr = meas[:, 2], meas[:, 3], meas[:, 4]
     hist, _ = np.histogram(rho, bins=HISTOGRAM_EDGES)
     return QualitySummary(
@@ -291,6 +306,10 @@ def summarize_arrays(
         embedded_faces=embedded_faces,
         free_vertices=free_vertices,
         histogram=tuple(int(h) for h in hist),
+        edge_length_min=float(lengths.min()) if len(lengths) else 0.0,
+        edge_length_median=float(np.median(lengths)) if len(lengths) else 0.0,
+        edge_length_max=float(lengths.max()) if len(lengths) else 0.0,
+        size_spread=float(p95 / p5) if p5 > 0 else float("inf"),
     )
 
 
