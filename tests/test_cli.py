@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from odt_cli import cli
+from odt_cli import cli, progress
 from odt_cli.io import read_mesh, write_mesh
 
 from .conftest import SAMPLES, carved_two_region, random_cube
@@ -201,7 +201,7 @@ def test_sample_meshes_are_readable():
 def test_first_run_says_the_kernels_compile(
     small_msh, tmp_path, monkeypatch, cached, extra, noted
 ):
-    monkeypatch.setattr(cli, "_kernels_cached", lambda: cached)
+    monkeypatch.setattr(progress, "kernels_cached", lambda: cached)
     out = tmp_path / "out.vtu"
     result = invoke("improve", str(small_msh), str(out), "--cycles", "1", *extra)
     assert result.exit_code == 0, result.stderr
@@ -215,4 +215,4 @@ def test_kernels_cached_finds_numba_s_index_of_a_compiled_kernel():
     mesh = carved_two_region(200, seed=3)
     smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask)  # compiles or loads
     assert _sweep_kernel.signatures
-    assert cli._kernels_cached()  # numba wrote (or had) its index file
+    assert progress.kernels_cached()  # numba wrote (or had) its index file
