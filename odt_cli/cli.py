@@ -189,6 +189,7 @@ def improve(
     tol: float,
     fallback: str,
     mode: str,
+    sizing: str,
     quality_phase: bool,
     quality: str,
     boundary: str,
@@ -240,6 +241,7 @@ def improve(
             tol=tol,
             fallback=fallback,
             mode=mode,
+            sizing=sizing if sizing in ("input", "uniform") else "input",
             quality_phase=quality_phase,
             quality=quality,
             boundary=boundary,
@@ -260,6 +262,7 @@ def improve(
             envelope=envelope,
             overwrite=overwrite,
             histograms=plot_path is not None,
+            sizing=sizing,
         )
         for src, dst in pairs
     ]

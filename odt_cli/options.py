@@ -197,6 +197,17 @@ def improve_settings() -> Decorator:
             **env("MODE"),
         ),
         click.option(
+            "--sizing",
+            default="input",
+            show_default=True,
+            metavar="input|uniform|NAME|FILE",
+            help="Element sizes the moves keep: input (the mesh's own), uniform "
+            "(the paper's formula 5, which evens sizes out), NAME (a point-data "
+            "array of IN with a target size per vertex) or FILE (an MMG .sol or "
+            ".vtu with one size per vertex).",
+            **env("SIZING"),
+        ),
+        click.option(
             "--quality-phase/--no-quality-phase",
             default=True,
             show_default=True,

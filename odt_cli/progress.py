@@ -10,11 +10,14 @@ from typing import Any
 
 
 def kernels_cached() -> bool:
-    """Whether numba's cache holds the ODT sweep kernel (false on a first run, or
-    after an upgrade: every kernel then compiles, about a minute in all)."""
-    from .engine.odt import _sweep_kernel
-
-    cache: Any = getattr(_sweep_kernel, "_cache", None)  # numba's FunctionCache
+    """Whether numba's cache holds the Delaunay flip kernel (false on a first run,
+    or after an upgrade: every numba kernel then compiles, about a minute in all).
+    True once no numba kernel is left (the C++ core compiles at install)."""
+    try:
+        from .engine.retriangulate import _delaunay_kernel  # type: ignore[attr-defined]
+    except ImportError:
+        return True
+    cache: Any = getattr(_delaunay_kernel, "_cache", None)  # numba's FunctionCache
     try:
         return Path(cache._cache_file._index_path).exists()
     except AttributeError:  # another numba's layout: no note rather than a crash

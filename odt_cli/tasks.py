@@ -33,6 +33,7 @@ class Task:
     threads: int = 0
     overwrite: bool = False
     histograms: bool = False
+    sizing: str = "input"  # --sizing: input, uniform, a point-data name or a file
     # how to name src and dst in reports, when they were made absolute for
     # workers with another working directory (empty: as they are)
     src_name: str = ""
@@ -201,7 +202,8 @@ def _improve_file(task: Task, on_cycle: Any = None) -> Outcome:
             f"{task.dst}: is the input file; pass --overwrite to replace it"
         )
     mesh, surface = _read_input(task)
-    result = run_improve(mesh, task.options, on_cycle=on_cycle)
+    size_field = _size_field(task, mesh)
+    result = run_improve(mesh, task.options, on_cycle=on_cycle, size_field=size_field)
     out = result.mesh
     write_mesh(out, task.dst, extra_cell_data=cell_quality_arrays(out.points, out.tets))
     report = improve_dict(result, task.src_label, str(task.dst_label))
@@ -274,6 +276,26 @@ TASKS: dict[str, Callable[[Task, Any], Outcome]] = {
 }
 
 
+def _size_field(task: Task, mesh: Any) -> Any:
+    """The ``--sizing NAME|FILE`` field of ``mesh``, checked (None otherwise)."""
+    from .engine.sizing import SIZING_CHOICES, check_sizes
+    from .errors import UsageError
+    from .io import read_size_field
+
+    spec = task.sizing
+    if spec in SIZING_CHOICES:
+        return None
+    if spec in mesh.point_data:
+        return check_sizes(mesh.point_data[spec], mesh.n_points, repr(spec))
+    if Path(spec).is_file():
+        return check_sizes(read_size_field(spec), mesh.n_points, spec)
+    names = ", ".join(sorted(mesh.point_data)) or "none"
+    raise UsageError(
+        f"--sizing {spec!r}: expected input, uniform, a point-data array of "
+        f"{task.src_label} (it has: {names}) or an existing size file (.sol, .vtu)"
+    )
+
+
 def run_notes(result: Any) -> dict[str, str]:
     """The lines printed under the Table-1 table of one run."""
     notes = {"seconds": f"{result.seconds:.2f}", "stopped": result.stop_reason}
@@ -287,4 +309,8 @@ def run_notes(result: Any) -> dict[str, str]:
         )
     if result.rolled_back:
         notes["rolled back"] = "; ".join(result.rolled_back)
+    if getattr(result, "size", None) is not None:
+        from .report import size_line
+
+        notes["sizes"] = size_line(result.size)
     return notes

@@ -210,9 +210,10 @@ def test_first_run_says_the_kernels_compile(
 
 
 def test_kernels_cached_finds_numba_s_index_of_a_compiled_kernel():
-    from odt_cli.engine.odt import _sweep_kernel, smooth_odt
-
+    retri = pytest.importorskip("odt_cli.engine.retriangulate")
+    if not hasattr(retri, "_delaunay_kernel"):
+        pytest.skip("the flip kernels are compiled C++: nothing compiles at run time")
     mesh = carved_two_region(200, seed=3)
-    smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask)  # compiles or loads
-    assert _sweep_kernel.signatures
+    retri.flip_to_delaunay(mesh.points, mesh.tets, mesh.locked_faces)
+    assert retri._delaunay_kernel.signatures
     assert progress.kernels_cached()  # numba wrote (or had) its index file

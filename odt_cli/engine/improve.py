@@ -58,6 +58,7 @@ from .sizing import (
     SIZING_CHOICES,
     SizeReport,
     check_sizes,
+    corrected_sizes,
     input_sizes,
     size_report,
     tet_density,
@@ -308,8 +309,10 @@ class _State:
     neighbors: IndexArray
     parent: IndexArray  # into the tets of the input mesh
     slide: SlideConstraints | None = None
-    # target size per working vertex (None: the paper's uniform formula (5))
+    # target size per working vertex (None: the paper's uniform formula (5)),
+    # and the controller's correction of the density's sizes (see _cycle)
     sizes: FloatArray | None = None
+    size_gain: FloatArray | None = None
     # metric -> (points, tets it was measured on, qualities); the arrays are only
     # ever replaced, never changed in place, so identity tells a fresh value
     _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
@@ -428,7 +431,11 @@ def improve(
     # the quality phase may also move the boundary vertices that can slide
     q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
     state = order.state(mesh, work_slide)
-    state.sizes = target[order.perm] if sizing_name != "uniform" else None
+    if sizing_name != "uniform":
+        state.sizes = target[order.perm]
+        # the sizes the density starts from: the target, measured on the input
+        # the way the cycles measure the mesh (a user's field keeps its own)
+        state.size_gain = np.ones(len(state.sizes))
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
     last_good = _snapshot(state)
@@ -550,7 +557,9 @@ def improve(
         rolled_back=rolled_back,
         bad=bad,
         boundary_shift=float(shift.max()) if len(shift) else 0.0,
-        size=size_report(final.points, final.tets, target, sizing_name),
+        size=size_report(
+            (mesh.points, mesh.tets), (final.points, final.tets), target, sizing_name
+        ),
     )
 
 
@@ -606,7 +615,7 @@ def _cycle(
         fallback=opts.fallback,
         min_quality=smooth_guard,
         rng=rng,
-        density=None if state.sizes is None else tet_density(state.sizes, state.tets),
+        density=_density(state),
     )
     state.points = smooth.points
     n_flips = state.flipped(
@@ -622,7 +631,19 @@ def _cycle(
     q_flips = optimized = 0
     if opts.quality_phase:
         q_flips, optimized = _repair(state, q_movable, opts, limit=opts.sliver_limit)
+    if state.sizes is not None and state.size_gain is not None:
+        # steer the density so the target sizes are the cycles' fixed point
+        current = input_sizes(state.points, state.tets)
+        state.size_gain = corrected_sizes(state.sizes, current, state.size_gain)
     return smooth, n_flips, q_flips, optimized
+
+
+def _density(state: _State) -> FloatArray | None:
+    """One density per tet for the ODT moves (None: formula (5))."""
+    if state.sizes is None:
+        return None
+    gain = state.size_gain if state.size_gain is not None else 1.0
+    return tet_density(state.sizes * gain, state.tets)
 
 
 def _worst(state: _State) -> float:

@@ -93,12 +93,71 @@ def smooth_sizes(
     return np.asarray(np.exp(log_h), dtype=np.float64)
 
 
+def star_sizes(points: FloatArray, tets: IndexArray) -> FloatArray:
+    """Edge of the regular tet whose volume is the mean of each vertex's tets.
+
+    A measure of vertex density (the vertices per unit volume go as ``h^-3``)
+    that, unlike edge lengths, does not shrink when the same vertices form
+    better-shaped tets.
+    """
+    tp = points[tets]
+    vol = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])) / 6.0
+    n = len(points)
+    total = np.bincount(tets.ravel(), weights=np.repeat(vol, 4), minlength=n)
+    count = np.bincount(tets.ravel(), minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / count
+    return np.asarray(np.cbrt(6.0 * np.sqrt(2.0) * mean), dtype=np.float64)
+
+
+def smooth_over_tets(
+    sizes: FloatArray, tets: IndexArray, rounds: int = SMOOTH_ROUNDS
+) -> FloatArray:
+    """Average ``log h`` over the vertices of each vertex's tets, ``rounds`` times.
+
+    The stencil of :func:`smooth_sizes` (a vertex and its neighbours, weighted
+    by the tets they share), without building the edge list: cheap enough to
+    run every cycle.
+    """
+    n = len(sizes)
+    count = np.bincount(tets.ravel(), minlength=n).astype(np.float64)
+    log_h = np.log(np.maximum(sizes, np.finfo(np.float64).tiny))
+    for _ in range(rounds):
+        per_tet = log_h[tets].mean(axis=1)
+        total = np.bincount(tets.ravel(), weights=np.repeat(per_tet, 4), minlength=n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            log_h = np.where(count > 0, total / count, log_h)
+    return np.asarray(np.exp(log_h), dtype=np.float64)
+
+
 def input_sizes(
     points: FloatArray, tets: IndexArray, rounds: int = SMOOTH_ROUNDS
 ) -> FloatArray:
-    """The sizing field of a mesh: smoothed mean edge length per vertex."""
-    edges = unique_edges(tets)
-    return smooth_sizes(vertex_sizes(points, edges), edges, rounds)
+    """The sizing field of a mesh: :func:`star_sizes`, smoothed."""
+    return smooth_over_tets(star_sizes(points, tets), tets, rounds)
+
+
+def corrected_sizes(
+    target: FloatArray,
+    current: FloatArray,
+    gain: FloatArray,
+    *,
+    rate: float = 1.0,
+    limit: float = 4.0,
+) -> FloatArray:
+    """The next per-vertex correction of the density (an integral controller).
+
+    Where the mesh has become finer than the target (``current < target``,
+    both up to a common scale), the density's size is raised by
+    ``(target / current) ** rate``, and lowered where it has become coarser,
+    so the target is the fixed point of the cycles whatever the element
+    shapes do to the weighted energy's equilibrium.  The product is kept within
+    ``[1 / limit, limit]`` and its median at 1.
+    """
+    ratio = target / current
+    ratio /= np.median(ratio)
+    out = np.clip(gain * ratio**rate, 1.0 / limit, limit)
+    return np.asarray(out / np.median(out), dtype=np.float64)
 
 
 def check_sizes(sizes: npt.ArrayLike, n_points: int, source: str) -> FloatArray:
@@ -147,8 +206,10 @@ def tet_density(
 class SizeReport:
     """How the output's sizes compare with the target, per vertex.
 
-    ``ratio_*`` are quantiles of ``h_after / h_target`` (``h_after`` estimated on
-    the output as :func:`input_sizes` does on the input); ``moved_share`` is the
+    ``ratio_*`` are quantiles of ``h_after / h_target``, ``h_after`` measured on
+    the output as :func:`input_sizes` measures the input; a user's field is
+    first scaled to the input's sizes (its median ratio made 1: with the vertex
+    count fixed only relative sizes can be followed).  ``moved_share`` is the
     share of vertices whose ratio left ``[1/1.1, 1.1]``.
     """
 
@@ -165,10 +226,19 @@ class SizeReport:
 
 
 def size_report(
-    points: FloatArray, tets: IndexArray, target: FloatArray, sizing: str
+    before: tuple[FloatArray, IndexArray],
+    after: tuple[FloatArray, IndexArray],
+    target: FloatArray,
+    sizing: str,
 ) -> SizeReport:
-    """Compare the sizes of (points, tets) with ``target`` (one per vertex)."""
-    ratio = input_sizes(points, tets) / target
+    """Compare the sizes of ``after`` (points, tets) with ``target``.
+
+    ``before`` is the input mesh, which fixes the scale of a user's field.
+    """
+    scale = 1.0
+    if sizing == "field":
+        scale = float(np.median(input_sizes(*before) / target))
+    ratio = input_sizes(*after) / (target * scale)
     lo, med, hi = np.quantile(ratio, [0.05, 0.5, 0.95])
     moved = (ratio > 1.0 + SIZE_MOVED) | (ratio < 1.0 / (1.0 + SIZE_MOVED))
     return SizeReport(
