@@ -8,8 +8,10 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "arrays.hpp"
+#include "fallback.hpp"
 #include "measures.hpp"
 
 namespace nb = nanobind;
@@ -78,9 +80,124 @@ void bind_measures(nb::module_& m) {
       "Smallest q over each vertex's tets with mask set (inf elsewhere).");
 }
 
+// ------------------------------------------------------------------ fallback
+// A new (n, 3) float64 numpy array, owned by the returned object.
+std::pair<Out<double>, odt::Points> fallback_new_rows3(index_t n) {
+  double* data = new double[static_cast<std::size_t>(n > 0 ? 3 * n : 1)];
+  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+  Out<double> arr(data, {static_cast<std::size_t>(n), 3}, owner);
+  return {arr, odt::Points{data, n}};
+}
+
+// The affine star data of fallback.hpp's Star from numpy arrays, with scratch.
+struct FallbackStarIn {
+  odt::Star star;
+  std::vector<double> scratch;
+  FallbackStarIn(const PointsIn& nrm, const In<double, nb::ndim<1>>& cst,
+                 const PointsIn& ssum, const In<double, nb::ndim<1>>& qsum) {
+    const index_t nt = static_cast<index_t>(nrm.shape(0));
+    require(cst.shape(0) == nrm.shape(0) && ssum.shape(0) == nrm.shape(0) &&
+                qsum.shape(0) == nrm.shape(0),
+            "fallback: nrm, cst, ssum and qsum need one row per star tet");
+    scratch.assign(static_cast<std::size_t>(4 * nt + 1), 0.0);
+    star.nrm = nrm.data();
+    star.cst = cst.data();
+    star.ssum = ssum.data();
+    star.qsum = qsum.data();
+    star.nt = nt;
+    star.gbuf = scratch.data();
+    star.dgbuf = scratch.data() + nt;
+  }
+};
+
+void bind_fallback(nb::module_& m) {
+  using VecIn = In<double, nb::ndim<1>>;
+  using IdxIn = In<index_t, nb::ndim<1>>;
+  m.def(
+      "fallback_solve",
+      [](const PointsIn& points, const TetsIn& tets, const IdxIn& indptr,
+         const IdxIn& indices, const IdxIn& vidx, const In<double, nb::ndim<3>>& z0,
+         index_t chaos_iters, index_t bfgs_iters, double alpha, double alpha_per_tet,
+         double q, double vol_eps, bool require_decrease, int threads) {
+        const index_t n = static_cast<index_t>(points.shape(0));
+        const index_t p = static_cast<index_t>(vidx.shape(0));
+        require(static_cast<index_t>(indptr.shape(0)) == n + 1,
+                "fallback_solve: indptr needs n_points + 1 entries");
+        require(static_cast<index_t>(z0.shape(0)) == p && z0.shape(2) == 3,
+                "fallback_solve: z0 must have shape (len(vidx), starts, 3)");
+        require(chaos_iters >= 0 && bfgs_iters >= 0,
+                "fallback_solve: chaos_iters and bfgs_iters must be >= 0");
+        for (index_t i = 0; i < p; ++i) {
+          require(vidx.data()[i] >= 0 && vidx.data()[i] < n,
+                  "fallback_solve: vidx contains indices outside [0, n)");
+        }
+        odt::FallbackOptions opt;
+        opt.chaos_iters = chaos_iters;
+        opt.bfgs_iters = bfgs_iters;
+        opt.alpha = alpha;
+        opt.alpha_per_tet = alpha_per_tet;
+        opt.q = q;
+        opt.vol_eps = vol_eps;
+        opt.require_decrease = require_decrease;
+        const odt::Vec<const double> zv{z0.data(), static_cast<index_t>(z0.size())};
+        auto [pos, pos_v] = fallback_new_rows3(p);
+        auto [ok, ok_v] = new_vec<bool>(p);
+        auto [e0, e0_v] = new_vec<double>(p);
+        auto [e1, e1_v] = new_vec<double>(p);
+        {
+          nb::gil_scoped_release release;
+          odt::solve_fallback(points_view(points), tets_view(tets), vec_view(indptr),
+                              vec_view(indices), vec_view(vidx), zv,
+                              static_cast<index_t>(z0.shape(1)), opt,
+                              threads > 0 ? threads : 1, pos_v, ok_v, e0_v, e1_v);
+        }
+        return nb::make_tuple(pos, ok, e0, e1);
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("indptr"), nb::arg("indices"),
+      nb::arg("vidx"), nb::arg("z0"), nb::arg("chaos_iters"), nb::arg("bfgs_iters"),
+      nb::arg("alpha"), nb::arg("alpha_per_tet"), nb::arg("q"), nb::arg("vol_eps"),
+      nb::arg("require_decrease"), nb::arg("threads"),
+      "Constrained fallback (eqs. 8-11) of each vertex of vidx: "
+      "(positions, success_mask, energy_before, energy_after).");
+  m.def(
+      "fallback_psi",
+      [](const PointsIn& nrm, const VecIn& cst, const PointsIn& ssum, const VecIn& qsum,
+         double y0, double y1, double y2, double alpha, double q) {
+        FallbackStarIn in(nrm, cst, ssum, qsum);
+        auto [grad, grad_v] = new_vec<double>(3);
+        double energy = 0.0;
+        const double psi =
+            odt::psi_grad(y0, y1, y2, in.star, alpha, q, grad_v.data, &energy);
+        return nb::make_tuple(psi, energy, grad);
+      },
+      nb::arg("nrm"), nb::arg("cst"), nb::arg("ssum"), nb::arg("qsum"), nb::arg("y0"),
+      nb::arg("y1"), nb::arg("y2"), nb::arg("alpha"), nb::arg("q"),
+      "psi of eq. (11), E of eq. (7) and grad psi at y for affine star data.");
+  m.def(
+      "fallback_bfgs",
+      [](const PointsIn& nrm, const VecIn& cst, const PointsIn& ssum, const VecIn& qsum,
+         const VecIn& y, double h0, index_t maxit, double alpha, double q) {
+        require(y.shape(0) == 3, "fallback_bfgs: y needs 3 entries");
+        require(h0 > 0.0 && maxit >= 0, "fallback_bfgs: need h0 > 0, maxit >= 0");
+        FallbackStarIn in(nrm, cst, ssum, qsum);
+        auto [out, out_v] = new_vec<double>(3);
+        for (int a = 0; a < 3; ++a) out_v[a] = y.data()[a];
+        double psi;
+        {
+          nb::gil_scoped_release release;
+          psi = odt::bfgs(out_v.data, h0, maxit, in.star, alpha, q);
+        }
+        return nb::make_tuple(out, psi);
+      },
+      nb::arg("nrm"), nb::arg("cst"), nb::arg("ssum"), nb::arg("qsum"), nb::arg("y"),
+      nb::arg("h0"), nb::arg("maxit"), nb::arg("alpha"), nb::arg("q"),
+      "BFGS on psi (eq. 11) from y: (the minimiser, psi there).");
+}
+
 }  // namespace
 
 NB_MODULE(_core, m) {
   m.doc() = "odt's compiled kernels (C++17); see csrc/ for one file per concern.";
   bind_measures(m);
+  bind_fallback(m);
 }
