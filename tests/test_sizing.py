@@ -14,7 +14,8 @@ from odt_cli.engine.sizing import (
     SizeFieldError,
     check_sizes,
     input_sizes,
-    smooth_sizes,
+    smooth_over_tets,
+    star_sizes,
     tet_density,
     unique_edges,
     vertex_sizes,
@@ -132,15 +133,22 @@ def test_vertex_sizes_are_mean_edge_lengths():
 
 
 def test_smoothing_keeps_a_geometric_grading_and_damps_noise():
-    # a path 0-1-2-...: log h linear along it is kept in the interior exactly
+    # a chain of tets (i, i+1, i+2, i+3): log h linear along it is kept exactly
+    # away from the ends (each vertex's tets are centred on it)
     n = 40
-    edges = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    tets = np.stack([np.arange(n - 3) + k for k in range(4)], axis=1)
     graded = 1.1 ** np.arange(n)
-    out = smooth_sizes(graded, edges, rounds=3)
-    np.testing.assert_allclose(out[5:-5], graded[5:-5], rtol=1e-12)
+    out = smooth_over_tets(graded, tets, rounds=3)
+    np.testing.assert_allclose(out[12:-12], graded[12:-12], rtol=1e-12)
     noisy = np.exp(np.random.default_rng(0).normal(0, 0.2, n))
-    spread = np.std(np.log(smooth_sizes(noisy, edges, rounds=3)))
+    spread = np.std(np.log(smooth_over_tets(noisy, tets, rounds=3)[5:-5]))
     assert spread < 0.6 * np.std(np.log(noisy))
+
+
+def test_star_sizes_of_a_regular_tet_are_its_edge():
+    s = np.sqrt(8.0)  # edge of the alternate-corner tet below
+    points = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float)
+    np.testing.assert_allclose(star_sizes(points, np.array([[0, 1, 2, 3]])), s)
 
 
 def test_check_sizes_errors():

@@ -271,16 +271,14 @@ def summarize_arrays(
     (or the mesh is large); the numpy measures of this module otherwise, which
     are also the reference the kernel is tested against.
     """
-    from .sizing import unique_edges
+    from .sizing import unique_edges, vertex_sizes
 
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]
     edges = unique_edges(tets)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
-    used = np.bincount(edges.ravel(), minlength=len(points)) > 0
-    total = np.bincount(edges.ravel(), np.repeat(lengths, 2), minlength=len(points))
-    count = np.bincount(edges.ravel(), minlength=len(points))
-    per_vertex = total[used] / count[used]
+    per_vertex = vertex_sizes(points, edges)
+    per_vertex = per_vertex[np.isfinite(per_vertex)]  # vertices in no tet
     p5, p95 = np.quantile(per_vertex, [0.05, 0.95]) if len(per_vertex) else (1, 1)
     dih_min, dih_max, mr = meas[:, 2], meas[:, 3], meas[:, 4]
     hist, _ = np.histogram(rho, bins=HISTOGRAM_EDGES)

@@ -5,24 +5,27 @@ size: on a graded mesh every cycle moves vertices out of the fine zones.  The
 density-weighted ODT of :func:`odt.smooth_odt` keeps a grading instead.  It needs
 a target size ``h`` per vertex, which this module estimates from the input
 (:func:`input_sizes`) or takes from the user (:func:`check_sizes`), and turns
-into one density per tet (:func:`tet_density`).
+into one density per tet (:func:`tet_density`).  docs/sizes.md derives the
+update and gives the measurements behind each choice:
 
-Choices, each measured (docs/method.md, "Sizes"):
-
-* ``h`` of a vertex is the mean length of its edges, then smoothed by
-  :data:`SMOOTH_ROUNDS` rounds of averaging ``log h`` over each vertex and its
-  neighbours: an unoptimised mesh's sizes vary by tens of percent from vertex to
-  vertex even where it is meant to be uniform, and a field that kept that noise
-  would stop ODT from regularising it; a deliberate grading, which changes over
-  many edges, is kept.
-* The size travels with its vertex (no interpolation at a moved point): a tet's
-  density comes from its own four vertices' sizes, so a flip or a move never
-  looks a size up elsewhere.
+* ``h`` of a vertex is the edge of the regular tet whose volume is the mean of
+  its tets' (:func:`star_sizes`: a vertex-density measure that does not shrink
+  when the same vertices form better tets, as mean edge lengths do), smoothed by
+  :data:`SMOOTH_ROUNDS` rounds of averaging ``log h`` over each vertex's tets: an
+  unoptimised mesh's sizes vary by tens of percent from vertex to vertex even
+  where it is meant to be uniform, and a field that kept that noise would stop
+  ODT from regularising it; a deliberate grading, spread over many edges, stays.
+  Mean edge lengths gave the same results.
+* The size travels with its vertex: a tet's density comes from its own four
+  vertices (a nearest-input-vertex look-up at the moved point gave the same
+  size ratios within 0.01 over 10 cycles, at the cost of a search per cycle).
 * ``rho_T = h_T ** -SIZE_EXPONENT`` with ``h_T`` the mean size of the tet's
-  vertices.  With the density attached to the elements, the energy
-  ``sum rho_T |T| L_T`` is balanced between two neighbouring tets when
-  ``rho h^5 / h^3`` is the same on both sides (moving a vertex trades volume
-  between them), so ``rho ~ h^-2`` keeps the sizes ``h``.
+  vertices.
+* The weighted energy's equilibrium with a fixed density still depends on the
+  element shapes (100 cycles at a refined corner drifted the finest zone by 10 %),
+  so after each cycle the density's sizes are corrected by
+  ``(target / current) ** CONTROL_RATE`` (:func:`corrected_sizes`): the target
+  sizes are the cycles' fixed point.
 """
 
 from __future__ import annotations
@@ -40,8 +43,14 @@ IndexArray = npt.NDArray[np.int64]
 # Rounds of neighbour averaging of log h (see the module docstring).
 SMOOTH_ROUNDS = 3
 
-# rho = h ** -SIZE_EXPONENT (see the module docstring).
-SIZE_EXPONENT = 2.75
+# rho = h ** -SIZE_EXPONENT (see the module docstring): with the correction on,
+# the largest size-ratio deviation over six graded meshes was 2.2-3.3 % at 2.5,
+# 3.9-5.2 % at 2.25 and 3.4-7 % at 2.75.
+SIZE_EXPONENT = 2.5
+
+# How hard each cycle corrects the density toward the target sizes (the power of
+# target / current in :func:`corrected_sizes`).
+CONTROL_RATE = 2.0
 
 # A vertex "moved in size" when h_after / h_target leaves [1/(1+x), 1+x].
 SIZE_MOVED = 0.10
@@ -74,25 +83,6 @@ def vertex_sizes(points: FloatArray, edges: IndexArray) -> FloatArray:
         return np.asarray(total / count, dtype=np.float64)
 
 
-def smooth_sizes(
-    sizes: FloatArray, edges: IndexArray, rounds: int = SMOOTH_ROUNDS
-) -> FloatArray:
-    """Average ``log h`` over each vertex and its neighbours, ``rounds`` times.
-
-    Geometric means keep a grading that is linear in ``log h`` (a constant
-    ratio per edge) exactly in the interior, and damp vertex-to-vertex noise.
-    """
-    n = len(sizes)
-    degree = np.bincount(edges.ravel(), minlength=n).astype(np.float64) + 1.0
-    log_h = np.log(np.maximum(sizes, np.finfo(np.float64).tiny))
-    for _ in range(rounds):
-        total = log_h.copy()
-        total += np.bincount(edges[:, 0], weights=log_h[edges[:, 1]], minlength=n)
-        total += np.bincount(edges[:, 1], weights=log_h[edges[:, 0]], minlength=n)
-        log_h = total / degree
-    return np.asarray(np.exp(log_h), dtype=np.float64)
-
-
 def star_sizes(points: FloatArray, tets: IndexArray) -> FloatArray:
     """Edge of the regular tet whose volume is the mean of each vertex's tets.
 
@@ -115,9 +105,9 @@ def smooth_over_tets(
 ) -> FloatArray:
     """Average ``log h`` over the vertices of each vertex's tets, ``rounds`` times.
 
-    The stencil of :func:`smooth_sizes` (a vertex and its neighbours, weighted
-    by the tets they share), without building the edge list: cheap enough to
-    run every cycle.
+    A vertex and its neighbours, weighted by the tets they share; geometric
+    means keep a grading that is linear in ``log h`` exactly in the interior
+    and damp vertex-to-vertex noise.  Cheap enough to run every cycle.
     """
     n = len(sizes)
     count = np.bincount(tets.ravel(), minlength=n).astype(np.float64)
@@ -142,7 +132,7 @@ def corrected_sizes(
     current: FloatArray,
     gain: FloatArray,
     *,
-    rate: float = 1.0,
+    rate: float = CONTROL_RATE,
     limit: float = 4.0,
 ) -> FloatArray:
     """The next per-vertex correction of the density (an integral controller).
