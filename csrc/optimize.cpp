@@ -1,0 +1,177 @@
+// Optimisation-based smoothing of the vertices of the worst tets.
+//
+// ODT smoothing raises the mean quality but ignores the worst element, so each
+// vertex of the worst tets moves to maximise the minimum quality of its star, a
+// non-smooth problem.  Each step takes the tets of the star within active_gap of
+// the worst (the active set), finds the steepest ascent direction of their
+// minimum (the min-norm point of the convex hull of their gradients, Gilbert's
+// algorithm; Freitag & Ollivier-Gooch 1997, IJNME 40, 3979-4002) and
+// line-searches along it, accepting only a strict gain of the star's minimum.
+// Qualities are signed (negative when inverted), so every accepted move keeps
+// the star valid.  Gradients: the analytic one for the radius ratio, central
+// differences of one tet's quality otherwise.  Same operations in the same order
+// as the numba kernel (optimize._optimize_vertex), bit for bit.
+#include "optimize.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "gradient_tmp.hpp"
+#include "parallel.hpp"
+#include "tet.hpp"
+
+namespace odt {
+
+namespace {
+
+// Raise the minimum quality of v's star.  qual, grads (3 per tet) and guard_q
+// are scratch of at least the star's size.  With guard >= 0 a step is taken
+// only if the star's minimum of that metric stays at least min(its old value,
+// guard_floor).  Returns whether v moved.
+bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
+                     const OptimizeParams& p, const Slide& slide, double* qual,
+                     double* grads, double* guard_q) {
+  const Vec<const index_t> indices = stars.indices;
+  const index_t start = stars.indptr[v], stop = stars.indptr[v + 1];
+  if (stop == start) return false;
+  double x[3] = {points[v][0], points[v][1], points[v][2]};
+  double xt[3], g[3];
+  const double scale = star_scale(points, tets, indices, start, stop, v);
+  const double fd = 1e-6 * scale;
+  double step = 0.05 * scale;
+  double q0 = star_min(points, tets, indices, start, stop, v, x, p.metric, qual);
+  if (q0 <= 0.0) return false;  // an inverted or flat star is not ours to repair
+  double guard_limit = -kInf;
+  if (p.guard >= 0) {
+    guard_limit = std::min(
+        star_min(points, tets, indices, start, stop, v, x, p.guard, guard_q),
+        p.guard_floor);
+  }
+  const int mode = slide.mode[v];
+  const double* dir = slide.direction[v];
+  bool improved_any = false;
+  for (int s = 0; s < p.max_steps; ++s) {
+    // gradients of the active tets (within active_gap of the worst)
+    index_t n_act = 0;
+    for (index_t j = start; j < stop; ++j) {
+      if (!(qual[j - start] <= q0 + p.active_gap)) continue;
+      const index_t t = indices[j];
+      double* gj = grads + 3 * n_act;
+      if (p.metric == RADIUS_RATIO) {
+        // the radius ratio's analytic gradient (one pass, not six)
+        int k = 0;
+        while (tets[t][k] != v) ++k;
+        index_t a, b, c;
+        others_of(tets, t, k, a, b, c);
+        tmp::rho_and_gradient(x, points[a], points[b], points[c], g);
+        gj[0] = g[0];
+        gj[1] = g[1];
+        gj[2] = g[2];
+      } else {
+        for (int c = 0; c < 3; ++c) {
+          xt[0] = x[0];
+          xt[1] = x[1];
+          xt[2] = x[2];
+          xt[c] = x[c] + fd;
+          const double qp = tet_quality_at(points, tets, t, v, xt, p.metric);
+          xt[c] = x[c] - fd;
+          const double qm = tet_quality_at(points, tets, t, v, xt, p.metric);
+          gj[c] = (qp - qm) / (2.0 * fd);
+        }
+      }
+      project(mode, dir, gj[0], gj[1], gj[2]);
+      ++n_act;
+    }
+    // min-norm point of the convex hull of the gradients (Gilbert)
+    double z0 = grads[0], z1 = grads[1], z2 = grads[2];
+    for (int it = 0; it < 50; ++it) {
+      index_t best_j = 0;
+      double best_dot = kInf;
+      for (index_t j = 0; j < n_act; ++j) {
+        const double* gj = grads + 3 * j;
+        const double dot = z0 * gj[0] + z1 * gj[1] + z2 * gj[2];
+        if (dot < best_dot) {
+          best_dot = dot;
+          best_j = j;
+        }
+      }
+      const double zz = z0 * z0 + z1 * z1 + z2 * z2;
+      if (zz - best_dot <= 1e-12 * zz) break;
+      const double* gb = grads + 3 * best_j;
+      const double d0 = gb[0] - z0, d1 = gb[1] - z1, d2 = gb[2] - z2;
+      const double dd = d0 * d0 + d1 * d1 + d2 * d2;
+      if (dd <= 0.0) break;
+      const double lam = std::min(std::max((zz - best_dot) / dd, 0.0), 1.0);
+      z0 = z0 + lam * d0;
+      z1 = z1 + lam * d1;
+      z2 = z2 + lam * d2;
+    }
+    const double norm = std::sqrt(z0 * z0 + z1 * z1 + z2 * z2);
+    if (norm * scale < 1e-9) break;  // stationary: no direction raises them all
+    z0 = z0 / norm;
+    z1 = z1 / norm;
+    z2 = z2 / norm;
+    // backtracking line search on the star's minimum
+    bool accepted = false;
+    double trial = step;
+    while (trial > 1e-5 * scale) {
+      xt[0] = x[0] + trial * z0;
+      xt[1] = x[1] + trial * z1;
+      xt[2] = x[2] + trial * z2;
+      const double qn =
+          star_min(points, tets, indices, start, stop, v, xt, p.metric, qual);
+      if (qn > q0 + 1e-12 && within_cap(slide, v, xt) &&
+          (p.guard < 0 ||
+           star_min(points, tets, indices, start, stop, v, xt, p.guard, guard_q) >=
+               guard_limit)) {
+        x[0] = xt[0];
+        x[1] = xt[1];
+        x[2] = xt[2];
+        q0 = qn;
+        accepted = true;
+        break;
+      }
+      trial *= 0.5;
+    }
+    if (!accepted) break;
+    improved_any = true;
+    step = std::min(2.0 * trial, 0.2 * scale);
+    // qual must hold the accepted position's values for the next active set
+    q0 = star_min(points, tets, indices, start, stop, v, x, p.metric, qual);
+  }
+  if (improved_any) {
+    points[v][0] = x[0];
+    points[v][1] = x[1];
+    points[v][2] = x[2];
+  }
+  return improved_any;
+}
+
+}  // namespace
+
+index_t optimize_vertices(Points points, Tets tets, Stars stars, Classes classes,
+                          const OptimizeParams& params, const Slide& slide,
+                          int threads) {
+  const std::size_t max_star =
+      static_cast<std::size_t>(largest_star(stars.indptr, classes.class_idx));
+  std::vector<char> moved(static_cast<std::size_t>(classes.class_idx.n), 0);
+  for (index_t c = 0; c + 1 < classes.class_ptr.n; ++c) {
+    // within a class no two vertices share a tet: they move without seeing
+    // each other, so the order (and the thread count) does not matter
+    parallel_for(
+        classes.class_ptr[c], classes.class_ptr[c + 1], threads,
+        [&](index_t i) {
+          double* scratch = thread_scratch<double>(5 * max_star);
+          moved[static_cast<std::size_t>(i)] = optimize_vertex(
+              points, tets, stars, classes.class_idx[i], params, slide, scratch,
+              scratch + max_star, scratch + 4 * max_star);
+        },
+        kVerticesPerThread);
+  }
+  index_t total = 0;
+  for (char m : moved) total += m;
+  return total;
+}
+
+}  // namespace odt

@@ -1,0 +1,230 @@
+// The mean polish: gradient ascent of each star's total quality under two
+// floors (beyond the paper: ODT smoothing's energy is not the quality measure,
+// so the final phase raises the measure's mean directly).  A step is taken only
+// if the star's minimum of the metric stays at least min(its old value, floor)
+// and its minimum of the guard at least min(its old value, guard_floor): with
+// the floors at the mesh's current minima neither worst figure can drop.  Same
+// operations in the same order as the numba kernels (optimize._mean_kernel and
+// optimize._polish_vertex), bit for bit.
+#include "polish.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "gradient_tmp.hpp"
+#include "parallel.hpp"
+#include "tet.hpp"
+
+namespace odt {
+
+index_t polish_mean(Points points, Tets tets, Stars stars, Vec<const index_t> vertices,
+                    int metric, int guard, const PolishParams& p,
+                    const Slide& slide) {
+  const Vec<const index_t> indices = stars.indices;
+  index_t moved = 0;
+  double x[3], xt[3], g[3];
+  for (index_t i = 0; i < vertices.n; ++i) {
+    const index_t v = vertices[i];
+    const index_t start = stars.indptr[v], stop = stars.indptr[v + 1];
+    if (stop == start) continue;
+    x[0] = points[v][0];
+    x[1] = points[v][1];
+    x[2] = points[v][2];
+    const double scale = star_scale(points, tets, indices, start, stop, v);
+    const double fd = 1e-6 * scale;
+    const StarSum s = star_sum(points, tets, indices, start, stop, v, x, metric,
+                               guard, true);
+    double s0 = s.total;
+    if (s.worst <= 0.0) continue;
+    const double limit = std::min(s.worst, p.floor);
+    const double guard_limit = std::min(s.worst_guard, p.guard_floor);
+    double step = 0.05 * scale;
+    bool improved = false;
+    for (int it = 0; it < p.max_steps; ++it) {
+      for (int c = 0; c < 3; ++c) {  // forward differences of the total
+        xt[0] = x[0];
+        xt[1] = x[1];
+        xt[2] = x[2];
+        xt[c] = x[c] + fd;
+        const double sp =
+            star_sum(points, tets, indices, start, stop, v, xt, metric, guard, false)
+                .total;
+        g[c] = (sp - s0) / fd;
+      }
+      project(slide.mode[v], slide.direction[v], g[0], g[1], g[2]);
+      const double norm = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+      if (norm * scale < 1e-9) break;
+      double trial = step;
+      bool accepted = false;
+      while (trial > 1e-4 * scale) {
+        for (int c = 0; c < 3; ++c) xt[c] = x[c] + trial * g[c] / norm;
+        const StarSum n =
+            star_sum(points, tets, indices, start, stop, v, xt, metric, guard, true);
+        if (n.total > s0 + 1e-12 && n.worst >= limit && n.worst_guard >= guard_limit &&
+            within_cap(slide, v, xt)) {
+          x[0] = xt[0];
+          x[1] = xt[1];
+          x[2] = xt[2];
+          s0 = n.total;
+          accepted = true;
+          break;
+        }
+        trial *= 0.5;
+      }
+      if (!accepted) break;
+      improved = true;
+      step = std::min(2.0 * trial, 0.2 * scale);
+    }
+    if (improved) {
+      points[v][0] = x[0];
+      points[v][1] = x[1];
+      points[v][2] = x[2];
+      ++moved;
+    }
+  }
+  return moved;
+}
+
+namespace {
+
+// Total radius ratio of the star (x and each link triangle) and, into g, its
+// gradient in x: the sum of rho_and_gradient over the star.
+double rho_total(const double* x, Points points, const index_t* link, index_t n,
+                 double* g) {
+  double total = 0.0, gt[3];
+  g[0] = g[1] = g[2] = 0.0;
+  for (index_t j = 0; j < n; ++j) {
+    const index_t* l = link + 3 * j;
+    total += tmp::rho_and_gradient(x, points[l[0]], points[l[1]], points[l[2]], gt);
+    g[0] += gt[0];
+    g[1] += gt[1];
+    g[2] += gt[2];
+  }
+  return total;
+}
+
+// One vertex of the polish: the radius-ratio case of polish_mean, with the
+// analytic gradient (one pass per step instead of three) and the dihedral-sine
+// guard evaluated only for a step that passes the rest.  link is scratch of at
+// least 3 x the star's size.
+bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
+                   const PolishParams& p, const Slide& slide, index_t* link) {
+  const index_t start = stars.indptr[v];
+  const index_t n = stars.indptr[v + 1] - start;
+  if (n == 0) return false;
+  const double* pv = points[v];
+  double scale = 0.0;
+  for (index_t j = 0; j < n; ++j) {
+    const index_t t = stars.indices[start + j];
+    int k = 0;
+    while (tets[t][k] != v) ++k;
+    index_t* l = link + 3 * j;
+    others_of(tets, t, k, l[0], l[1], l[2]);
+    for (int e = 0; e < 3; ++e) {
+      const double* pw = points[l[e]];
+      scale += std::sqrt((pw[0] - pv[0]) * (pw[0] - pv[0]) +
+                         (pw[1] - pv[1]) * (pw[1] - pv[1]) +
+                         (pw[2] - pv[2]) * (pw[2] - pv[2]));
+    }
+  }
+  scale /= static_cast<double>(3 * n);
+  double x[3] = {pv[0], pv[1], pv[2]};
+  double xt[3], g[3] = {0.0, 0.0, 0.0}, gt[3];
+  double total = 0.0, worst = kInf, worst_guard = kInf;
+  for (index_t j = 0; j < n; ++j) {
+    const double* pa = points[link[3 * j]];
+    const double* pb = points[link[3 * j + 1]];
+    const double* pc = points[link[3 * j + 2]];
+    const double q = tmp::rho_and_gradient(x, pa, pb, pc, gt);
+    total += q;
+    worst = std::min(worst, q);
+    g[0] += gt[0];
+    g[1] += gt[1];
+    g[2] += gt[2];
+    worst_guard = std::min(worst_guard, corner_min_sine(x, pa, pb, pc));
+  }
+  if (worst <= 0.0) return false;
+  const double limit = std::min(worst, p.floor);
+  const double guard_limit = std::min(worst_guard, p.guard_floor);
+  const int mode = slide.mode[v];
+  const double* dir = slide.direction[v];
+  double step = 0.05 * scale;
+  bool improved = false;
+  for (int it = 0; it < p.max_steps; ++it) {
+    project(mode, dir, g[0], g[1], g[2]);
+    const double norm = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+    if (norm * scale < 1e-9) break;
+    double trial = step;
+    bool accepted = false;
+    while (trial > 1e-4 * scale) {
+      for (int c = 0; c < 3; ++c) xt[c] = x[c] + trial * g[c] / norm;
+      double new_total = 0.0, new_worst = kInf;
+      for (index_t j = 0; j < n; ++j) {
+        const double* pa = points[link[3 * j]];
+        const double* pb = points[link[3 * j + 1]];
+        const double* pc = points[link[3 * j + 2]];
+        double q = corner_radius_ratio(xt, pa, pb, pc);
+        if (corner_volume6(xt, pa, pb, pc) <= 0.0) q = -1.0;
+        new_total += q;
+        new_worst = std::min(new_worst, q);
+      }
+      bool ok = new_total > total + 1e-12 && new_worst >= limit &&
+                within_cap(slide, v, xt);
+      if (ok) {
+        for (index_t j = 0; j < n; ++j) {
+          const index_t* l = link + 3 * j;
+          if (corner_min_sine(xt, points[l[0]], points[l[1]], points[l[2]]) <
+              guard_limit) {
+            ok = false;
+            break;
+          }
+        }
+      }
+      if (ok) {
+        x[0] = xt[0];
+        x[1] = xt[1];
+        x[2] = xt[2];
+        accepted = true;
+        break;
+      }
+      trial *= 0.5;
+    }
+    if (!accepted) break;
+    improved = true;
+    step = std::min(2.0 * trial, 0.2 * scale);
+    total = rho_total(x, points, link, n, g);
+  }
+  if (improved) {
+    points[v][0] = x[0];
+    points[v][1] = x[1];
+    points[v][2] = x[2];
+  }
+  return improved;
+}
+
+}  // namespace
+
+index_t polish_rho(Points points, Tets tets, Stars stars, Classes classes,
+                   const PolishParams& params, const Slide& slide, int threads) {
+  const std::size_t max_star =
+      static_cast<std::size_t>(largest_star(stars.indptr, classes.class_idx));
+  std::vector<char> moved(static_cast<std::size_t>(classes.class_idx.n), 0);
+  for (index_t c = 0; c + 1 < classes.class_ptr.n; ++c) {
+    // within a class no two vertices share a tet: they move without seeing
+    // each other, so the order (and the thread count) does not matter
+    parallel_for(
+        classes.class_ptr[c], classes.class_ptr[c + 1], threads,
+        [&](index_t i) {
+          index_t* link = thread_scratch<index_t>(3 * max_star);
+          moved[static_cast<std::size_t>(i)] = polish_vertex(
+              points, tets, stars, classes.class_idx[i], params, slide, link);
+        },
+        kVerticesPerThread);
+  }
+  index_t total = 0;
+  for (char m : moved) total += m;
+  return total;
+}
+
+}  // namespace odt
