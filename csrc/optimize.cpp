@@ -107,6 +107,12 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
       z1 = z1 + lam * d1;
       z2 = z2 + lam * d2;
     }
+    // Project the direction again: the gradients were projected, but when they
+    // nearly cancel the hull's min-norm point is far shorter than they are and
+    // normalising it magnifies their rounding off the plane (the numba engine
+    // left points up to 1.6e-10 of the mesh size off their plane); mode 0 is a
+    // no-op, so every run without a slide is unchanged.
+    project(mode, dir, z0, z1, z2);
     const double norm = std::sqrt(z0 * z0 + z1 * z1 + z2 * z2);
     if (norm * scale < 1e-9) break;  // stationary: no direction raises them all
     z0 = z0 / norm;
