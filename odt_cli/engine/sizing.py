@@ -52,6 +52,13 @@ SIZE_EXPONENT = 2.5
 # target / current in :func:`corrected_sizes`).
 CONTROL_RATE = 2.0
 
+# Differences of current from target sizes up to this (in log) are left alone:
+# smaller ones are the smoothed field's residual noise, which ODT should be free
+# to even out (plate with holes, uniform: worst tet 0.5327 with no dead band,
+# 0.5420 with this one, 0.5452 with --sizing uniform; graded meshes' worst bin
+# 0.969-1.031 -> 0.960-1.033).
+DEAD_BAND = 0.015
+
 # A vertex "moved in size" when h_after / h_target leaves [1/(1+x), 1+x].
 SIZE_MOVED = 0.10
 
@@ -134,6 +141,7 @@ def corrected_sizes(
     *,
     rate: float = CONTROL_RATE,
     limit: float = 4.0,
+    dead_band: float = DEAD_BAND,
 ) -> FloatArray:
     """The next per-vertex correction of the density (an integral controller).
 
@@ -141,12 +149,14 @@ def corrected_sizes(
     both up to a common scale), the density's size is raised by
     ``(target / current) ** rate``, and lowered where it has become coarser,
     so the target is the fixed point of the cycles whatever the element
-    shapes do to the weighted energy's equilibrium.  The product is kept within
+    shapes do to the weighted energy's equilibrium.  Differences within
+    ``dead_band`` (in log) are left alone; the product is kept within
     ``[1 / limit, limit]`` and its median at 1.
     """
-    ratio = target / current
-    ratio /= np.median(ratio)
-    out = np.clip(gain * ratio**rate, 1.0 / limit, limit)
+    log_r = np.log(target / current)
+    log_r -= np.median(log_r)
+    log_r = np.sign(log_r) * np.maximum(np.abs(log_r) - dead_band, 0.0)
+    out = np.clip(gain * np.exp(rate * log_r), 1.0 / limit, limit)
     return np.asarray(out / np.median(out), dtype=np.float64)
 
 
