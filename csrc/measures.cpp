@@ -2,6 +2,8 @@
 
 #include <limits>
 
+#include "tet.hpp"
+
 namespace odt {
 
 void vertex_min(Tets tets, Vec<const double> q, Vec<const bool> mask, Vec<double> out) {
