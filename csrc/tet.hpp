@@ -117,7 +117,7 @@ inline double corner_mean_ratio(const double* p0, const double* p1, const double
   }
   if (l2 <= 0.0) return 0.0;
   const double c = std::cbrt(3.0 * std::fabs(vol));
-  const double q = 12.0 * c * c / l2;
+  const double q = 12.0 * (c * c) / l2;  // numba: 12.0 * cbrt(.) ** 2 / l2
   return vol > 0 ? q : -q;
 }
 
