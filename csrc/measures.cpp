@@ -1,7 +1,11 @@
 #include "measures.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <limits>
+#include <vector>
 
+#include "parallel.hpp"
 #include "tet.hpp"
 
 namespace odt {
@@ -15,6 +19,162 @@ void vertex_min(Tets tets, Vec<const double> q, Vec<const bool> mask, Vec<double
       if (q[t] < out[v]) out[v] = q[t];
     }
   }
+}
+
+void tet_qualities(Points points, Tets tets, int metric, Vec<double> out, int threads) {
+  parallel_for(0, tets.n, threads, [&](index_t t) {
+    const index_t* c = tets[t];
+    out[t] = corner_quality(metric, points[c[0]], points[c[1]], points[c[2]],
+                            points[c[3]]);
+  });
+}
+
+void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
+                       std::int64_t& flat, int threads) {
+  // integer counts per fixed block, summed after: the same for any thread count
+  constexpr index_t block = 16384;
+  const index_t blocks = (tets.n + block - 1) / block;
+  std::vector<std::int64_t> inv(static_cast<std::size_t>(blocks), 0);
+  std::vector<std::int64_t> fl(static_cast<std::size_t>(blocks), 0);
+  parallel_for(
+      0, blocks, threads,
+      [&](index_t b) {
+        std::int64_t ni = 0, nf = 0;
+        const index_t end = std::min(tets.n, (b + 1) * block);
+        for (index_t t = b * block; t < end; ++t) {
+          const index_t* c = tets[t];
+          const double *p0 = points[c[0]], *p1 = points[c[1]];
+          const double *p2 = points[c[2]], *p3 = points[c[3]];
+          const double vol6 = corner_volume6(p0, p1, p2, p3);
+          const double floor = 6e-12 * std::pow(longest_edge2(p0, p1, p2, p3), 1.5);
+          if (vol6 < -floor) ++ni;
+          if (vol6 <= floor) ++nf;
+        }
+        inv[static_cast<std::size_t>(b)] = ni;
+        fl[static_cast<std::size_t>(b)] = nf;
+      },
+      1);
+  inverted = 0;
+  flat = 0;
+  for (index_t b = 0; b < blocks; ++b) {
+    inverted += inv[static_cast<std::size_t>(b)];
+    flat += fl[static_cast<std::size_t>(b)];
+  }
+}
+
+void tet_measures(Points points, Tets tets, double* out, int threads) {
+  parallel_for(0, tets.n, threads, [&](index_t t) {
+    const index_t* c = tets[t];
+    const double* p[4] = {points[c[0]], points[c[1]], points[c[2]], points[c[3]]};
+    const double vol6 = corner_volume6(p[0], p[1], p[2], p[3]);
+    // face k omits vertex k, ordered as topology.TET_FACES (outward normals)
+    static constexpr int face[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
+    double nrm[4][3];
+    for (int k = 0; k < 4; ++k) {
+      const double* a = p[face[k][0]];
+      const double* b = p[face[k][1]];
+      const double* cc = p[face[k][2]];
+      const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
+      const double wx = cc[0] - a[0], wy = cc[1] - a[1], wz = cc[2] - a[2];
+      nrm[k][0] = uy * wz - uz * wy;
+      nrm[k][1] = uz * wx - ux * wz;
+      nrm[k][2] = ux * wy - uy * wx;
+    }
+    // interior dihedral angle = pi - angle between the outward normals, by atan2
+    // as quality.dihedral_angles (accurate near 0 and pi)
+    double lo = std::numeric_limits<double>::infinity();
+    double hi = -std::numeric_limits<double>::infinity();
+    for (int i = 0; i < 4; ++i) {
+      for (int j = i + 1; j < 4; ++j) {
+        const double cx = nrm[i][1] * nrm[j][2] - nrm[i][2] * nrm[j][1];
+        const double cy = nrm[i][2] * nrm[j][0] - nrm[i][0] * nrm[j][2];
+        const double cz = nrm[i][0] * nrm[j][1] - nrm[i][1] * nrm[j][0];
+        const double dot =
+            nrm[i][0] * nrm[j][0] + nrm[i][1] * nrm[j][1] + nrm[i][2] * nrm[j][2];
+        const double ang = std::atan2(std::sqrt(cx * cx + cy * cy + cz * cz), -dot);
+        lo = std::min(lo, ang);
+        hi = std::max(hi, ang);
+      }
+    }
+    double l2 = 0.0;
+    for (int i = 0; i < 4; ++i) {
+      for (int j = i + 1; j < 4; ++j) {
+        l2 += (p[i][0] - p[j][0]) * (p[i][0] - p[j][0]) +
+              (p[i][1] - p[j][1]) * (p[i][1] - p[j][1]) +
+              (p[i][2] - p[j][2]) * (p[i][2] - p[j][2]);
+      }
+    }
+    double* row = out + MEASURE_COLUMNS * t;
+    row[0] = vol6;
+    row[1] = std::max(corner_radius_ratio(p[0], p[1], p[2], p[3]), 0.0);
+    row[2] = lo;
+    row[3] = hi;
+    row[4] = std::fabs(corner_mean_ratio(p[0], p[1], p[2], p[3]));
+    // the tet's share |V| sum(l^2) / 20 of the ODT energy (quality.odt_energies)
+    row[5] = std::fabs(vol6) / 6.0 * l2 / 20.0;
+  });
+}
+
+double best_apex_radius_ratio(const double* pa, const double* pb, const double* pc) {
+  const double ux = pb[0] - pa[0], uy = pb[1] - pa[1], uz = pb[2] - pa[2];
+  const double vx = pc[0] - pa[0], vy = pc[1] - pa[1], vz = pc[2] - pa[2];
+  double nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+  const double area2 = std::sqrt(nx * nx + ny * ny + nz * nz);
+  if (area2 <= 0.0) return 0.0;
+  nx = nx / area2;
+  ny = ny / area2;
+  nz = nz / area2;
+  // D = (pa - x) . ((pb - x) x (pc - x)) = -((x - pa) . n) |n|: apex below n
+  const double scale =
+      std::sqrt(std::max(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz));
+  const double cx = (pa[0] + pb[0] + pc[0]) / 3.0;
+  const double cy = (pa[1] + pb[1] + pc[1]) / 3.0;
+  const double cz = (pa[2] + pb[2] + pc[2]) / 3.0;
+  double x[3], xt[3], g[3], gt[3];
+  double best = 0.0;
+  for (const double h : {0.2, 0.5, 0.8, 1.5}) {
+    x[0] = cx - h * scale * nx;
+    x[1] = cy - h * scale * ny;
+    x[2] = cz - h * scale * nz;
+    double q = rho_and_gradient(x, pa, pb, pc, g);
+    if (q <= 0.0) continue;
+    double step = 0.1 * scale;
+    // ascent along the normalised gradient: grow the step after a gain, halve
+    // it after a loss, stop when no step above 1e-9 scale gains
+    for (int it = 0; it < 200; ++it) {
+      const double norm = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+      if (norm * scale < 1e-12) break;
+      bool accepted = false;
+      while (step > 1e-9 * scale) {
+        for (int k = 0; k < 3; ++k) xt[k] = x[k] + step * g[k] / norm;
+        const double qt = rho_and_gradient(xt, pa, pb, pc, gt);
+        if (qt > q) {
+          for (int k = 0; k < 3; ++k) {
+            x[k] = xt[k];
+            g[k] = gt[k];
+          }
+          q = qt;
+          accepted = true;
+          step *= 1.5;
+          break;
+        }
+        step *= 0.5;
+      }
+      if (!accepted) break;
+    }
+    best = std::max(best, q);
+  }
+  return best;
+}
+
+void face_rho_bounds(Points points, Faces faces, Vec<double> out, int threads) {
+  parallel_for(
+      0, faces.n, threads,
+      [&](index_t i) {
+        const index_t* f = faces[i];
+        out[i] = best_apex_radius_ratio(points[f[0]], points[f[1]], points[f[2]]);
+      },
+      64);
 }
 
 }  // namespace odt
