@@ -163,8 +163,8 @@ def test_compiled_measures_match_numpy(tets):
 
 
 def test_stats_measures_do_not_load_numba():
-    # `odt stats` must stay quick in a cold process: its summary takes the numpy
-    # path and never imports numba (about 0.5 s to load)
+    # `odt stats` must stay quick in a cold process: its summary runs the compiled
+    # core's one-pass kernel and never imports numba (about 0.5 s to load)
     import subprocess
     import sys
 

@@ -1,6 +1,13 @@
-"""Compiled (numba) per-tet helpers shared by the engine's kernels.
+"""The engine's per-tet helpers and whole-array kernels.
 
-Each works on one tet given by four point indices, so kernels can evaluate a star
+The whole-array kernels (``tet_qualities``, ``inverted_and_flat``,
+``tet_measures``, ``face_rho_bounds``, ``vertex_min``, ``fill_stars``,
+``greedy_colors``) are thin wrappers over the compiled core (``csrc/measures.cpp``,
+``csrc/stars.cpp``), threaded with :func:`core.threads`.  The numba per-tet
+helpers below (``corner_*``, ``others_of``, ``rho_and_gradient``,
+``largest_star``) stay for the engine modules whose own numba kernels call them
+until those are ported; ``csrc/tet.hpp`` has the same helpers in C++.  Each
+works on one tet given by four point indices, so kernels can evaluate a star
 without allocating; the vectorised numpy versions in :mod:`quality` are the
 reference they are tested against.
 """
@@ -9,6 +16,14 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+import numpy.typing as npt
+
+from . import core
+
+_core = core.load()
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
 
 
 @numba.njit(cache=True, inline="always")
@@ -247,101 +262,48 @@ def rho_and_gradient(
     return rho
 
 
-@numba.njit(cache=True, parallel=True)
-def tet_qualities(
-    points: np.ndarray, tets: np.ndarray, metric: int
-) -> np.ndarray:  # pragma: no cover - compiled
+def tet_qualities(points: FloatArray, tets: IndexArray, metric: int) -> FloatArray:
     """Signed quality of every tet by metric id (see ``METRIC_IDS``)."""
-    m = tets.shape[0]
-    out = np.empty(m)
-    for t in numba.prange(m):
-        out[t] = corner_quality(
-            metric,
-            points[tets[t, 0]],
-            points[tets[t, 1]],
-            points[tets[t, 2]],
-            points[tets[t, 3]],
-        )
-    return out
+    return _core.tet_qualities(points, tets, metric, core.threads())
 
 
-@numba.njit(cache=True)
 def vertex_min(
-    tets: np.ndarray, q: np.ndarray, mask: np.ndarray, n: int
-) -> np.ndarray:  # pragma: no cover - compiled
+    tets: IndexArray, q: FloatArray, mask: npt.NDArray[np.bool_], n: int
+) -> FloatArray:
     """Smallest ``q`` over each vertex's tets with ``mask`` set (inf elsewhere).
 
     ``np.minimum.at(out, tets[mask].ravel(), np.repeat(q[mask], 4))`` without its
     temporaries, and ~30 times faster at 445k tets.
     """
-    out = np.full(n, np.inf)
-    for t in range(tets.shape[0]):
-        if mask[t]:
-            for k in range(4):
-                v = tets[t, k]
-                if q[t] < out[v]:
-                    out[v] = q[t]
-    return out
+    return _core.vertex_min(tets, q, mask, n)
 
 
-@numba.njit(cache=True)
-def fill_stars(flat: np.ndarray, indptr: np.ndarray) -> np.ndarray:  # pragma: no cover
+def fill_stars(flat: IndexArray, indptr: IndexArray) -> IndexArray:
     """Tet of each (vertex, slot) entry, bucketed by vertex (counting sort)."""
-    fill = indptr[:-1].copy()
-    out = np.empty(len(flat), dtype=np.int64)
-    for i in range(len(flat)):
-        v = flat[i]
-        out[fill[v]] = i // 4
-        fill[v] += 1
-    return out
+    return _core.fill_stars(flat, indptr)
 
 
-@numba.njit(cache=True, parallel=True)
-def inverted_and_flat(
-    points: np.ndarray, tets: np.ndarray
-) -> tuple[int, int]:  # pragma: no cover - compiled
+def inverted_and_flat(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
     """Clearly inverted tets (``6 V < -floor``), flat or inverted ones (``<= floor``).
 
     ``floor = 6e-12 * longest edge**3``, as in :func:`invariants.volume_floor`; a
     tet within round-off of zero volume counts as flat, not inverted.
     """
-    m = tets.shape[0]
-    inverted = 0
-    flat = 0
-    for t in numba.prange(m):
-        p0, p1 = points[tets[t, 0]], points[tets[t, 1]]
-        p2, p3 = points[tets[t, 2]], points[tets[t, 3]]
-        vol6 = corner_volume6(p0, p1, p2, p3)
-        floor = 6e-12 * longest_edge2(p0, p1, p2, p3) ** 1.5
-        if vol6 < -floor:
-            inverted += 1
-        if vol6 <= floor:
-            flat += 1
+    inverted, flat = _core.inverted_and_flat(points, tets, core.threads())
     return inverted, flat
 
 
-@numba.njit(cache=True)
 def greedy_colors(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    tets: np.ndarray,
-    vertex_idx: np.ndarray,
+    indptr: IndexArray,
+    indices: IndexArray,
+    tets: IndexArray,
+    vertex_idx: IndexArray,
     n: int,
-) -> np.ndarray:  # pragma: no cover - compiled
-    colors = np.full(n, -1, dtype=np.int64)
-    mark = np.full(4096, -1, dtype=np.int64)
-    for v in vertex_idx:
-        for j in range(indptr[v], indptr[v + 1]):
-            t = indices[j]
-            for k in range(4):
-                c = colors[tets[t, k]]
-                if c >= 0 and c < 4096:
-                    mark[c] = v
-        c = 0
-        while c < 4096 and mark[c] == v:
-            c += 1
-        colors[v] = c
-    return colors
+) -> IndexArray:
+    """Greedy colour of each of ``vertex_idx`` in that order (-1 for the other
+    vertices): the smallest colour no vertex of its star (CSR ``indptr``,
+    ``indices``) holds yet, so no two vertices of a colour share a tet."""
+    return _core.greedy_colors(indptr, indices, tets, vertex_idx, n)
 
 
 # Columns of :func:`tet_measures`.
@@ -355,10 +317,7 @@ MEASURE_COLUMNS = (
 )
 
 
-@numba.njit(cache=True, parallel=True)
-def tet_measures(
-    points: np.ndarray, tets: np.ndarray
-) -> np.ndarray:  # pragma: no cover - compiled
+def tet_measures(points: FloatArray, tets: IndexArray) -> FloatArray:
     """Every figure ``odt stats`` needs of each tet, in one pass (``MEASURE_COLUMNS``).
 
     Six times the signed volume; the unsigned radius ratio (as
@@ -367,128 +326,16 @@ def tet_measures(
     as :func:`quality.dihedral_angles`); the unsigned mean ratio; the tet's share
     ``|V| sum(l^2) / 20`` of the ODT energy.
     """
-    m = tets.shape[0]
-    out = np.empty((m, 6))
-    for t in numba.prange(m):
-        p = (
-            points[tets[t, 0]],
-            points[tets[t, 1]],
-            points[tets[t, 2]],
-            points[tets[t, 3]],
-        )
-        vol6 = corner_volume6(p[0], p[1], p[2], p[3])
-        nrm = np.empty((4, 3))
-        for k in range(4):
-            # face k omits vertex k, ordered as topology.TET_FACES (outward normals)
-            if k == 0:
-                a, b, c = p[1], p[2], p[3]
-            elif k == 1:
-                a, b, c = p[0], p[3], p[2]
-            elif k == 2:
-                a, b, c = p[0], p[1], p[3]
-            else:
-                a, b, c = p[0], p[2], p[1]
-            ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-            wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-            nrm[k, 0] = uy * wz - uz * wy
-            nrm[k, 1] = uz * wx - ux * wz
-            nrm[k, 2] = ux * wy - uy * wx
-        lo, hi = np.inf, -np.inf
-        for i in range(4):
-            for j in range(i + 1, 4):
-                cx = nrm[i, 1] * nrm[j, 2] - nrm[i, 2] * nrm[j, 1]
-                cy = nrm[i, 2] * nrm[j, 0] - nrm[i, 0] * nrm[j, 2]
-                cz = nrm[i, 0] * nrm[j, 1] - nrm[i, 1] * nrm[j, 0]
-                dot = (
-                    nrm[i, 0] * nrm[j, 0]
-                    + nrm[i, 1] * nrm[j, 1]
-                    + nrm[i, 2] * nrm[j, 2]
-                )
-                ang = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), -dot)
-                lo = min(lo, ang)
-                hi = max(hi, ang)
-        l2 = 0.0
-        for i in range(4):
-            for j in range(i + 1, 4):
-                l2 += (
-                    (p[i][0] - p[j][0]) ** 2
-                    + (p[i][1] - p[j][1]) ** 2
-                    + (p[i][2] - p[j][2]) ** 2
-                )
-        out[t, 0] = vol6
-        out[t, 1] = max(corner_radius_ratio(p[0], p[1], p[2], p[3]), 0.0)
-        out[t, 2] = lo
-        out[t, 3] = hi
-        out[t, 4] = abs(corner_mean_ratio(p[0], p[1], p[2], p[3]))
-        out[t, 5] = abs(vol6) / 6.0 * l2 / 20.0
-    return out
+    return _core.tet_measures(points, tets, core.threads())
 
 
-@numba.njit(cache=True)
-def best_apex_radius_ratio(
-    pa: np.ndarray, pb: np.ndarray, pc: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """The largest radius ratio any apex gives over the triangle (pa, pb, pc).
+def face_rho_bounds(points: FloatArray, faces: IndexArray) -> FloatArray:
+    """The largest radius ratio any apex gives over each triangle ``faces[i]``
+    (``best_apex_radius_ratio`` of ``csrc/measures.cpp``).
 
     Gradient ascent (the analytic gradient of :func:`rho_and_gradient`) from
     several heights above the centroid, on the side where (x, pa, pb, pc) is
     positive (the mirror apex gives the same ratio); the best end point.  A
     lower bound of the true maximum, tight to the ascent's tolerance.
     """
-    ux, uy, uz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
-    vx, vy, vz = pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]
-    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    area2 = np.sqrt(nx * nx + ny * ny + nz * nz)
-    if area2 <= 0.0:
-        return 0.0
-    nx, ny, nz = nx / area2, ny / area2, nz / area2
-    # D = (pa - x) . ((pb - x) x (pc - x)) = -((x - pa) . n) |n|: apex below n
-    scale = np.sqrt(max(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz))
-    cx = (pa[0] + pb[0] + pc[0]) / 3.0
-    cy = (pa[1] + pb[1] + pc[1]) / 3.0
-    cz = (pa[2] + pb[2] + pc[2]) / 3.0
-    x = np.empty(3)
-    xt = np.empty(3)
-    g = np.empty(3)
-    gt = np.empty(3)
-    best = 0.0
-    for h in (0.2, 0.5, 0.8, 1.5):
-        x[0], x[1], x[2] = cx - h * scale * nx, cy - h * scale * ny, cz - h * scale * nz
-        q = rho_and_gradient(x, pa, pb, pc, g)
-        if q <= 0.0:
-            continue
-        step = 0.1 * scale
-        for _ in range(200):
-            norm = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-            if norm * scale < 1e-12:
-                break
-            accepted = False
-            while step > 1e-9 * scale:
-                for k in range(3):
-                    xt[k] = x[k] + step * g[k] / norm
-                qt = rho_and_gradient(xt, pa, pb, pc, gt)
-                if qt > q:
-                    x[:] = xt
-                    g[:] = gt
-                    q = qt
-                    accepted = True
-                    step *= 1.5
-                    break
-                step *= 0.5
-            if not accepted:
-                break
-        best = max(best, q)
-    return best
-
-
-@numba.njit(cache=True, parallel=True)
-def face_rho_bounds(
-    points: np.ndarray, faces: np.ndarray
-) -> np.ndarray:  # pragma: no cover - compiled
-    """:func:`best_apex_radius_ratio` of each triangle ``faces[i]``."""
-    out = np.empty(len(faces))
-    for i in numba.prange(len(faces)):
-        out[i] = best_apex_radius_ratio(
-            points[faces[i, 0]], points[faces[i, 1]], points[faces[i, 2]]
-        )
-    return out
+    return _core.face_rho_bounds(points, faces, core.threads())

@@ -9,15 +9,17 @@ its mirror image; ``signed_volumes`` is the only one that sees the vertex order.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from . import core
 from .mesh import TetMesh
 from .topology import TET_EDGES, TET_FACES
+
+_core = core.load()
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -209,31 +211,23 @@ class QualitySummary:
 
 HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 
-# Above this many tets ``summarize`` uses the compiled kernel even when numba is
-# not loaded yet: loading it costs ~0.5 s, the numpy measures ~4 us and ~300 bytes
-# of temporaries per tet.
-COMPILED_ABOVE = 1_000_000
-
-
 def tet_measure_columns(points: FloatArray, tets: npt.NDArray[np.int64]) -> FloatArray:
     """(m, 6) per-tet figures in the columns of ``kernels.MEASURE_COLUMNS``.
 
     Six times the signed volume, radius ratio, smallest and largest dihedral
-    angle (radians), mean ratio, share of the ODT energy.
+    angle (radians), mean ratio, share of the ODT energy.  One compiled pass
+    (``tet_measures`` of ``csrc/measures.cpp``) on :func:`core.threads` threads.
     """
-    if "numba" in sys.modules or len(tets) > COMPILED_ABOVE:
-        from .kernels import tet_measures
-
-        return tet_measures(  # type: ignore[no-any-return]
-            np.ascontiguousarray(points, dtype=np.float64),
-            np.ascontiguousarray(tets, dtype=np.int64),
-        )
-    return numpy_measure_columns(points[tets])
+    return _core.tet_measures(  # type: ignore[no-any-return]
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+        core.threads(),
+    )
 
 
 def numpy_measure_columns(tet_points: FloatArray) -> FloatArray:
-    """:func:`tet_measure_columns` by this module's numpy measures: the path of
-    ``odt stats`` while numba is not loaded, and the compiled kernel's reference."""
+    """:func:`tet_measure_columns` by this module's numpy measures: the compiled
+    kernel's reference in the tests."""
     dih = dihedral_angles(tet_points)
     return np.column_stack(
         [
@@ -261,9 +255,8 @@ def summarize_arrays(
 ) -> QualitySummary:
     """Measure every figure of a mesh given as arrays (see :class:`QualitySummary`).
 
-    One compiled pass (:func:`kernels.tet_measures`) when the engine is loaded
-    (or the mesh is large); the numpy measures of this module otherwise, which
-    are also the reference the kernel is tested against.
+    One compiled pass (:func:`tet_measure_columns`); the numpy measures of this
+    module are the reference it is tested against.
     """
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]

@@ -11,6 +11,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from . import core
+
+_core = core.load()
+
 IndexArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -98,9 +102,7 @@ def vertex_tets(tets: IndexArray, n_points: int) -> tuple[IndexArray, IndexArray
     counts = np.bincount(flat, minlength=n_points)
     indptr = np.zeros(n_points + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
-    from .kernels import fill_stars  # numba: only the engine needs it, not `stats`
-
-    return indptr, fill_stars(flat, indptr)
+    return indptr, _core.fill_stars(flat, indptr)
 
 
 def locked_face_mask(
@@ -145,10 +147,8 @@ def color_class_arrays(
     pair of ``tets`` when the caller has it already.
     """
     indptr, indices = stars if stars is not None else vertex_tets(tets, n_points)
-    from .kernels import greedy_colors  # numba: engine only
-
     vs = np.asarray(vertex_idx, dtype=np.int64)
-    c = greedy_colors(indptr, indices, tets, vs, n_points)[vs]
+    c = _core.greedy_colors(indptr, indices, tets, vs, n_points)[vs]
     # greedy colours are 0..k with none skipped
     class_ptr = np.zeros(int(c.max(initial=-1)) + 2, dtype=np.int64)
     np.cumsum(np.bincount(c, minlength=len(class_ptr) - 1), out=class_ptr[1:])
