@@ -17,7 +17,6 @@
 #include <cmath>
 #include <vector>
 
-#include "gradient_tmp.hpp"
 #include "parallel.hpp"
 #include "tet.hpp"
 
@@ -64,7 +63,7 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
         while (tets[t][k] != v) ++k;
         index_t a, b, c;
         others_of(tets, t, k, a, b, c);
-        tmp::rho_and_gradient(x, points[a], points[b], points[c], g);
+        rho_and_gradient(x, points[a], points[b], points[c], g);
         gj[0] = g[0];
         gj[1] = g[1];
         gj[2] = g[2];
