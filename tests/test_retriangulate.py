@@ -1083,15 +1083,10 @@ def test_ring_dynamic_programme_matches_brute_force(
         if s is not None:
             scores.append(s)
     assert scores
-    best = np.empty((rt.MAX_RING, rt.MAX_RING))
-    arg = np.empty((rt.MAX_RING, rt.MAX_RING), dtype=np.int64)
     tris = np.empty((rt.MAX_RING - 2, 3), dtype=np.int64)
-    todo = np.empty((rt.MAX_RING, 2), dtype=np.int64)
 
     def run(by_sum: bool, lo: float, mu: float, target: float) -> float:
-        return rt._best_ring(
-            points, code, u, v, ring_p, n, by_sum, lo, mu, target, best, arg, tris, todo
-        )
+        return rt._best_ring(points, code, u, v, ring_p, n, by_sum, lo, mu, target, tris)
 
     def chosen() -> np.ndarray:
         got = ring_scores(points, u, v, ring_p, tris[: n - 2].tolist(), metric)

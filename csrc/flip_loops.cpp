@@ -1,0 +1,485 @@
+#include "flip_loops.hpp"
+
+#include <algorithm>
+#include <limits>
+#include <vector>
+
+#include "flip_predicates.hpp"
+#include "parallel.hpp"
+#include "removal.hpp"
+
+namespace odt {
+namespace flip {
+
+namespace {
+
+constexpr double INF = std::numeric_limits<double>::infinity();
+
+// The six edges (i, j) of a tet by local vertex, and the other two vertices.
+constexpr int EDGE_I[6] = {0, 0, 0, 1, 1, 2};
+constexpr int EDGE_J[6] = {1, 2, 3, 2, 3, 3};
+constexpr int EDGE_X[6] = {2, 1, 1, 0, 0, 0};
+constexpr int EDGE_Y[6] = {3, 3, 2, 3, 2, 1};
+
+// Stack of faces (tet, local k).
+struct FaceStack {
+  std::vector<index_t> items;
+  void push(index_t t, index_t k) {
+    items.push_back(t);
+    items.push_back(k);
+  }
+  bool empty() const { return items.empty(); }
+  std::size_t size() const { return items.size() / 2; }
+};
+
+// Apex e of neighbour o if strictly inside the circumsphere of t, else -1.
+index_t violating_apex(Points points, const FlipMesh& m, index_t t, int k, index_t o) {
+  const index_t e = opposite_apex(m, t, k, o);
+  if (e < 0) return -1;
+  const index_t* q = m.tet(t);
+  const double ins = insphere_scaled(points, q[0], q[1], q[2], q[3], e);
+  return ins > INSPHERE_EPS ? e : -1;
+}
+
+}  // namespace
+
+void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
+              int threads) {
+  const index_t n = tets.n;
+  cap = std::max(cap, n);
+  m.tets.assign(4 * cap, 0);
+  m.nbr.assign(4 * cap, -1);
+  m.lk.assign(4 * cap, false);
+  m.parent.assign(cap, -1);
+  m.alive.assign(cap, false);
+  m.free.assign(cap, 0);
+  m.cap = cap;
+  m.n_used = n;
+  m.n_free = 0;
+  parallel_for(0, n, threads, [&](index_t i) {
+    for (int k = 0; k < 4; ++k) {
+      m.tet(i)[k] = tets[i][k];
+      const index_t o = nbr[i][k];
+      m.nb(i)[k] = o;
+      bool lock = locked[4 * i + k];
+      if (!lock && o >= 0) {
+        for (int j = 0; j < 4; ++j) {
+          if (nbr[o][j] == i && locked[4 * o + j]) lock = true;
+        }
+      }
+      m.lock(i)[k] = lock;
+    }
+    m.parent[i] = i;
+    m.alive[i] = true;
+  });
+}
+
+// For a face abc shared by abcd and abce with e strictly inside the
+// circumsphere of abcd: a 2-3 flip if de crosses abc; else a 3-2 flip if de
+// passes across an edge of abc with a ring of three free tets; else a 4-4 flip
+// if d, e and that edge are coplanar and its ring has four; otherwise the face
+// waits until a neighbouring flip changes its surroundings.  The outer faces of
+// every flip's new tets are pushed.  B. Joe, CAGD 8 (1991) 123-142.
+void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
+                   double guard_floor, int threads, index_t* counts) {
+  for (int s = 0; s < N_KINDS; ++s) counts[s] = 0;
+  const index_t m0 = m.n_used;
+  // the first stack: every unlocked face (lower-numbered side) that is not
+  // locally Delaunay, found on all threads, pushed in tet order
+  std::vector<unsigned char> violating(static_cast<std::size_t>(4 * m0), 0);
+  parallel_for(0, m0, threads, [&](index_t t) {
+    for (int k = 0; k < 4; ++k) {
+      const index_t o = m.nb(t)[k];
+      if (o > t && !m.lock(t)[k] && violating_apex(points, m, t, k, o) >= 0) {
+        violating[4 * t + k] = 1;
+      }
+    }
+  });
+  FaceStack stack;
+  stack.items.reserve(static_cast<std::size_t>(2 * (2 * m0 + 16)));
+  for (index_t t = 0; t < m0; ++t) {
+    for (int k = 0; k < 4; ++k) {
+      if (violating[4 * t + k]) stack.push(t, k);
+    }
+  }
+  violating = std::vector<unsigned char>();
+  // non-Delaunay faces that admitted no flip; retried after other flips
+  FaceStack waiting;
+  index_t flips_at_retry = -1;
+  FlipScratch w;
+  index_t n_flips = 0;
+  while (n_flips < max_flips) {
+    if (stack.empty()) {
+      if (waiting.empty() || n_flips == flips_at_retry) break;
+      // something changed since these faces were found stuck: try again
+      for (std::size_t s = 0; s < waiting.size(); ++s) {
+        stack.push(waiting.items[2 * s], waiting.items[2 * s + 1]);
+      }
+      waiting.items.clear();
+      flips_at_retry = n_flips;
+    }
+    const int k = static_cast<int>(stack.items.back());
+    stack.items.pop_back();
+    const index_t t = stack.items.back();
+    stack.items.pop_back();
+    if (!m.alive[t] || m.lock(t)[k]) continue;
+    const index_t o = m.nb(t)[k];
+    if (o < 0) continue;
+    const index_t d = m.tet(t)[k];
+    const index_t e = violating_apex(points, m, t, k, o);
+    if (e < 0) continue;
+    if (m.n_used + MAX_NEW >= m.cap) m.grow();
+    // 2-3: tet t with one face vertex x replaced by e, for each x
+    int bad = -1;
+    int n_bad = 0;
+    double worst = INF;
+    for (int s = 0; s < 3; ++s) {
+      const int x = (k + 1 + s) % 4;
+      for (int r = 0; r < 4; ++r) w.newv[s][r] = m.tet(t)[r];
+      w.newv[s][x] = e;
+      const double ori =
+          orient_scaled(points, w.newv[s][0], w.newv[s][1], w.newv[s][2], w.newv[s][3]);
+      if (!(ori > VOLUME_EPS)) {
+        ++n_bad;
+        bad = x;
+        worst = ori;
+      }
+    }
+    int n_old = 0;
+    int n_new = 0;
+    int kind = -1;
+    if (n_bad == 0) {
+      w.old[0] = t;
+      w.old[1] = o;
+      n_old = 2;
+      n_new = 3;
+      kind = 0;
+    } else if (n_bad == 1) {
+      // de passes across the edge of abc opposite local vertex `bad`
+      int ei = -1, ej = -1;
+      for (int s = 0; s < 4; ++s) {
+        if (s != k && s != bad) {
+          if (ei < 0) {
+            ei = s;
+          } else {
+            ej = s;
+          }
+        }
+      }
+      const int n = edge_ring(m, t, ei, ej, w.ring_t, w.ring_p, nullptr, 0);
+      const index_t u = m.tet(t)[ei];
+      const index_t v = m.tet(t)[ej];
+      if (n == 3) {
+        w.tris[0][0] = 0;
+        w.tris[0][1] = 1;
+        w.tris[0][2] = 2;
+        n_new = ring_tets(u, v, w.ring_p, w.tris, 1, w.newv);
+      } else if (n == 4 && worst > -COPLANAR_EPS) {
+        // d is ring_p[0] or ring_p[1]; e must sit opposite to it
+        const int pd = w.ring_p[0] == d ? 0 : 1;
+        if (w.ring_p[(pd + 2) % 4] == e) {
+          for (int s = 0; s < 3; ++s) {
+            w.tris[0][s] = (pd + s) % 4;
+            w.tris[1][s] = (pd + 2 + s) % 4;
+          }
+          n_new = ring_tets(u, v, w.ring_p, w.tris, 2, w.newv);
+        }
+      }
+      if (n_new > 0 && all_positive(points, w.newv, n_new)) {
+        for (int s = 0; s < n; ++s) w.old[s] = w.ring_t[s];
+        n_old = n;
+        kind = kind_of_ring(n);
+      } else {
+        n_new = 0;
+      }
+    }
+    if (n_new > 0 && guard >= 0) {
+      // never lower the minimum quality of the replaced tets (below guard_floor)
+      double q_old = INF;
+      for (int s = 0; s < n_old; ++s) {
+        const index_t* r = m.tet(w.old[s]);
+        q_old = std::min(q_old, quality(points, guard, r[0], r[1], r[2], r[3]));
+      }
+      for (int s = 0; s < n_new; ++s) {
+        const double q =
+            quality(points, guard, w.newv[s][0], w.newv[s][1], w.newv[s][2], w.newv[s][3]);
+        if (q < std::min(q_old, guard_floor)) {
+          n_new = 0;
+          break;
+        }
+      }
+    }
+    if (n_new > 0 && apply_flip(m, w.old, n_old, w.newv, n_new, w)) {
+      counts[kind] += 1;
+      n_flips += 1;
+      // only the cavity's outer faces: the new inner faces are locally
+      // Delaunay, the flip having made the lower hull of the lifted points
+      for (int s = 0; s < n_new; ++s) {
+        const index_t slot = w.ids[s];
+        for (int r = 0; r < 4; ++r) {
+          if (w.match[s][r] >= 0 && m.nb(slot)[r] >= 0 && !m.lock(slot)[r]) {
+            stack.push(slot, r);
+          }
+        }
+      }
+    } else {
+      waiting.push(t, k);
+    }
+  }
+}
+
+namespace {
+
+// The quality driver's per-slot state next to the mesh, grown with it.
+struct QualityState {
+  Store<bool> cand;   // a candidate of this pass
+  Store<bool> start;  // visited in this pass
+  Store<bool> nxt;    // created by this pass: a candidate of the next
+  Store<double> qual;
+  void grow(index_t cap, index_t new_cap) {
+    cand.grow(cap, new_cap, false);
+    start.grow(cap, new_cap, false);
+    nxt.grow(cap, new_cap, false);
+    qual.grow(cap, new_cap, 0.0);
+  }
+};
+
+// Work arrays of one visit.
+struct VisitScratch {
+  FlipScratch f;
+  RingScratch ring;
+  index_t su[MAX_SANDWICH];
+  index_t sw[MAX_SANDWICH];
+  index_t tri[MAX_SANDWICH][3];
+  double q_new[MAX_NEW];
+};
+
+// Visit the starting tets of one pass, flipping where the objective gains.
+// Each visit tries the tet's 4 faces (2-3 flip), its 6 edges (edge removal)
+// and its 4 faces again (multi-face removal), in that order; a move already
+// tried from a lower-numbered starting tet is skipped.  total and count (the
+// mesh's total quality and tet count, mu = total / count) are kept exact.
+void quality_pass(Points points, FlipMesh& m, QualityState& st,
+                  const QualityOptions& opt, double floor, bool by_sum,
+                  double& total, index_t& count, index_t& n_flips, index_t* counts,
+                  VisitScratch& w) {
+  const int metric = opt.metric;
+  const double min_gain = opt.min_gain;
+  auto& newv = w.f.newv;
+  auto& old = w.f.old;
+  for (index_t t = 0; t < m.n_used && n_flips < opt.max_flips; ++t) {
+    if (!(m.alive[t] && st.start[t])) continue;
+    if (m.n_used + SLOTS_PER_VISIT >= m.cap) {
+      const index_t cap = m.cap;
+      m.grow();
+      st.grow(cap, m.cap);
+    }
+    for (int move = 0; move < 14; ++move) {
+      if (!m.alive[t] || n_flips >= opt.max_flips) break;
+      int n_old = 0, n_new = 0, kind = -1;
+      double s_old = 0.0;
+      if (move < 4) {
+        const int k = move;
+        const index_t o = m.nb(t)[k];
+        if (o < 0 || m.lock(t)[k] || (st.start[o] && o < t && m.alive[o])) continue;
+        const index_t e = opposite_apex(m, t, k, o);
+        if (e < 0) continue;
+        const double q_t = st.qual[t];
+        const double q_o = st.qual[o];
+        s_old = q_t + q_o;
+        // "min": every new tet > lim; "sum": every one >= lo and
+        // (s_new - 3 mu) - (s_old - 2 mu) > min_gain, i.e. s_new > need
+        const double lim = std::min(q_t, q_o) + min_gain;
+        const double lo = std::min(std::min(q_t, q_o), floor);
+        const double need = s_old + total / static_cast<double>(count) + min_gain;
+        for (int s = 0; s < 3; ++s) {
+          const int x = (k + 1 + s) % 4;
+          for (int r = 0; r < 4; ++r) newv[s][r] = m.tet(t)[r];
+          newv[s][x] = e;
+        }
+        if (!new_tets_pass(points, metric, newv, 3, by_sum, by_sum ? lo : lim, 0.0,
+                           need, w.q_new)) {
+          continue;
+        }
+        old[0] = t;
+        old[1] = o;
+        n_old = 2;
+        n_new = 3;
+        kind = 0;
+      } else if (move >= 10) {
+        const int k = move - 10;
+        const index_t o = m.nb(t)[k];
+        if (o < 0 || m.lock(t)[k] || (st.start[o] && o < t && m.alive[o])) continue;
+        const int n = sandwich(m, t, k, w.su, w.sw, w.tri, newv);
+        if (n == 0) continue;
+        // skip it if a smaller starting tet of the sandwich tried it
+        bool tried = false;
+        double q_old = INF;
+        for (int s = 0; s < n; ++s) {
+          const index_t ra = w.su[s];
+          const index_t rb = w.sw[s];
+          if ((ra < t && st.start[ra]) || (rb < t && st.start[rb])) tried = true;
+          q_old = std::min(q_old, std::min(st.qual[ra], st.qual[rb]));
+          s_old += st.qual[ra] + st.qual[rb];
+        }
+        if (tried) continue;
+        n_new = n + 2;
+        double mu, lo, target;
+        if (by_sum) {
+          mu = total / static_cast<double>(count);
+          lo = std::min(q_old, floor);
+          target = s_old - static_cast<double>(2 * n) * mu + min_gain;
+        } else {
+          mu = 0.0;
+          lo = q_old + min_gain;
+          target = 0.0;
+        }
+        if (!new_tets_pass(points, metric, newv, n_new, by_sum, lo, mu, target,
+                           w.q_new)) {
+          continue;
+        }
+        for (int s = 0; s < n; ++s) {
+          old[2 * s] = w.su[s];
+          old[2 * s + 1] = w.sw[s];
+        }
+        n_old = 2 * n;
+        kind = n + 4;  // 3 -> "6-5", 4 -> "8-6", 5 -> "10-7"
+      } else {
+        const int i = EDGE_I[move - 4];
+        const int j = EDGE_J[move - 4];
+        // skip the edge if a ring tet r < t was a starting point: tried from r
+        // earlier in this pass; the two ring tets next to t first
+        index_t o = m.nb(t)[EDGE_X[move - 4]];
+        if (0 <= o && o < t && st.start[o]) continue;
+        o = m.nb(t)[EDGE_Y[move - 4]];
+        if (0 <= o && o < t && st.start[o]) continue;
+        const int n = edge_ring(m, t, i, j, w.f.ring_t, w.f.ring_p, st.start.data(), t);
+        if (n == 0) continue;
+        double q_old = st.qual[t];
+        s_old = st.qual[t];
+        for (int s = 1; s < n; ++s) {
+          const index_t r = w.f.ring_t[s];
+          q_old = std::min(q_old, st.qual[r]);
+          s_old += st.qual[r];
+        }
+        const index_t u = m.tet(t)[i];
+        const index_t v = m.tet(t)[j];
+        double mu, lo, target;
+        if (by_sum) {
+          mu = total / static_cast<double>(count);
+          lo = std::min(q_old, floor);
+          target = s_old - static_cast<double>(n) * mu + min_gain;
+        } else {
+          mu = 0.0;
+          lo = q_old + min_gain;
+          target = lo;
+        }
+        const double got = best_ring(points, metric, u, v, w.f.ring_p, n, by_sum, lo, mu,
+                                     target, w.ring, w.f.tris);
+        if (!(got > target)) continue;
+        n_new = ring_tets(u, v, w.f.ring_p, w.f.tris, n - 2, newv);
+        for (int s = 0; s < n_new; ++s) {
+          w.q_new[s] =
+              tet_quality(points, metric, newv[s][0], newv[s][1], newv[s][2], newv[s][3]);
+        }
+        for (int s = 0; s < n; ++s) old[s] = w.f.ring_t[s];
+        n_old = n;
+        kind = kind_of_ring(n);
+      }
+      if (opt.guard >= 0 &&
+          !guard_holds(points, m, old, n_old, newv, n_new, opt.guard, opt.guard_floor)) {
+        continue;
+      }
+      if (apply_flip(m, old, n_old, newv, n_new, w.f)) {
+        counts[kind] += 1;
+        n_flips += 1;
+        total -= s_old;
+        count += n_new - n_old;
+        for (int s = 0; s < n_new; ++s) {
+          const index_t slot = w.f.ids[s];
+          st.qual[slot] = w.q_new[s];
+          total += w.q_new[s];
+          st.nxt[slot] = true;
+          st.start[slot] = false;
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+// J. R. Shewchuk, "Two Discrete Optimization Algorithms for the Topological
+// Improvement of Tetrahedral Meshes" (2002): passes repeat, with the tets
+// created by the previous pass as candidates, until a pass flips nothing.
+void quality_loop(Points points, FlipMesh& m, const bool* cand,
+                  const QualityOptions& opt, int threads, index_t* counts) {
+  for (int s = 0; s < N_KINDS; ++s) counts[s] = 0;
+  const index_t m0 = m.n_used;
+  QualityState st;
+  st.cand.assign(m.cap, false);
+  for (index_t t = 0; t < m0; ++t) st.cand[t] = cand[t];
+  st.start.assign(m.cap, false);
+  st.nxt.assign(m.cap, false);
+  st.qual.assign(m.cap, 0.0);
+  // the starting qualities, on all threads
+  parallel_for(0, m0, threads, [&](index_t t) {
+    const index_t* q = m.tet(t);
+    st.qual[t] = quality(points, opt.metric, q[0], q[1], q[2], q[3]);
+  });
+  double floor = opt.floor;
+  if (floor != floor) {  // NaN: the input's minimum
+    floor = m0 > 0 ? INF : 0.0;
+    for (index_t t = 0; t < m0; ++t) floor = std::min(floor, st.qual[t]);
+  }
+  const bool by_sum = opt.objective == 1;
+  VisitScratch w;
+  index_t n_flips = 0;
+  for (index_t pass = 0; pass < opt.max_passes; ++pass) {
+    const index_t flips_before = n_flips;
+    // the mesh's total quality and tet count, rebuilt every pass (no drift)
+    double total = 0.0;
+    index_t count = 0;
+    for (index_t s = 0; s < m.n_used; ++s) {
+      st.start[s] = st.cand[s] && m.alive[s] && !(st.qual[s] >= opt.skip_above);
+      if (m.alive[s]) {
+        total += st.qual[s];
+        count += 1;
+      }
+    }
+    quality_pass(points, m, st, opt, floor, by_sum, total, count, n_flips, counts, w);
+    if (n_flips == flips_before || n_flips >= opt.max_flips) break;
+    // next pass: only tets created by this one can offer new flips
+    for (index_t s = 0; s < m.n_used; ++s) {
+      st.cand[s] = st.nxt[s];
+      st.nxt[s] = false;
+    }
+  }
+}
+
+index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap) {
+  remap.assign(static_cast<std::size_t>(m.n_used), -1);
+  index_t count = 0;
+  for (index_t i = 0; i < m.n_used; ++i) {
+    if (m.alive[i]) remap[i] = count++;
+  }
+  return count;
+}
+
+void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets,
+             Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, int threads) {
+  parallel_for(0, m.n_used, threads, [&](index_t i) {
+    const index_t r = remap[i];
+    if (r < 0) return;
+    for (int k = 0; k < 4; ++k) {
+      out_tets[r][k] = m.tet(i)[k];
+      const index_t o = m.nb(i)[k];
+      out_nbr[r][k] = o >= 0 ? remap[o] : -1;
+      out_locked[4 * r + k] = m.lock(i)[k];
+    }
+    out_parent[r] = m.parent[i];
+  });
+}
+
+}  // namespace flip
+}  // namespace odt
