@@ -245,7 +245,9 @@ void bind_flips(nb::module_& m) {
       [](const PointsIn& points, int metric, index_t i0, index_t i1, index_t i2,
          index_t i3, bool check) {
         const index_t n = static_cast<index_t>(points.shape(0));
-        for (index_t i : {i0, i1, i2, i3}) require(0 <= i && i < n, "index out of range");
+        for (index_t i : {i0, i1, i2, i3}) {
+          require(0 <= i && i < n, "index out of range");
+        }
         require(0 <= metric && metric < 4, "metric must be 0..3");
         const auto p = points_view(points);
         return check ? odt::flip::tet_quality(p, metric, i0, i1, i2, i3)
@@ -265,7 +267,8 @@ void bind_flips(nb::module_& m) {
         require(static_cast<index_t>(tris.shape(0)) >= n - 2, "tris too short");
         require(0 <= metric && metric < 4, "metric must be 0..3");
         for (index_t i = 0; i < n; ++i) {
-          require(0 <= ring_p.data()[i] && ring_p.data()[i] < np_, "index out of range");
+          const index_t p = ring_p.data()[i];
+          require(0 <= p && p < np_, "index out of range");
         }
         require(0 <= u && u < np_ && 0 <= v && v < np_, "index out of range");
         odt::flip::RingScratch w;

@@ -47,8 +47,7 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
               int threads) {
   const index_t n = tets.n;
   cap = std::max(cap, n);
-  m.tets.assign(4 * cap, 0);
-  m.nbr.assign(4 * cap, -1);
+  m.slots.assign(cap, Slot{{0, 0, 0, 0}, {-1, -1, -1, -1}});
   m.lk.assign(4 * cap, false);
   m.parent.assign(cap, -1);
   m.alive.assign(cap, false);
@@ -137,8 +136,7 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
       const int x = (k + 1 + s) % 4;
       for (int r = 0; r < 4; ++r) w.newv[s][r] = m.tet(t)[r];
       w.newv[s][x] = e;
-      const double ori =
-          orient_scaled(points, w.newv[s][0], w.newv[s][1], w.newv[s][2], w.newv[s][3]);
+      const double ori = orient_row(points, w.newv[s]);
       if (!(ori > VOLUME_EPS)) {
         ++n_bad;
         bad = x;
@@ -198,11 +196,10 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
       double q_old = INF;
       for (int s = 0; s < n_old; ++s) {
         const index_t* r = m.tet(w.old[s]);
-        q_old = std::min(q_old, quality(points, guard, r[0], r[1], r[2], r[3]));
+        q_old = std::min(q_old, quality_row(points, guard, r));
       }
       for (int s = 0; s < n_new; ++s) {
-        const double q =
-            quality(points, guard, w.newv[s][0], w.newv[s][1], w.newv[s][2], w.newv[s][3]);
+        const double q = quality_row(points, guard, w.newv[s]);
         if (q < std::min(q_old, guard_floor)) {
           n_new = 0;
           break;
@@ -374,20 +371,19 @@ void quality_pass(Points points, FlipMesh& m, QualityState& st,
           lo = q_old + min_gain;
           target = lo;
         }
-        const double got = best_ring(points, metric, u, v, w.f.ring_p, n, by_sum, lo, mu,
-                                     target, w.ring, w.f.tris);
+        const double got = best_ring(points, metric, u, v, w.f.ring_p, n, by_sum,
+                                     lo, mu, target, w.ring, w.f.tris);
         if (!(got > target)) continue;
         n_new = ring_tets(u, v, w.f.ring_p, w.f.tris, n - 2, newv);
         for (int s = 0; s < n_new; ++s) {
-          w.q_new[s] =
-              tet_quality(points, metric, newv[s][0], newv[s][1], newv[s][2], newv[s][3]);
+          w.q_new[s] = tet_quality_row(points, metric, newv[s]);
         }
         for (int s = 0; s < n; ++s) old[s] = w.f.ring_t[s];
         n_old = n;
         kind = kind_of_ring(n);
       }
-      if (opt.guard >= 0 &&
-          !guard_holds(points, m, old, n_old, newv, n_new, opt.guard, opt.guard_floor)) {
+      if (opt.guard >= 0 && !guard_holds(points, m, old, n_old, newv, n_new,
+                                         opt.guard, opt.guard_floor)) {
         continue;
       }
       if (apply_flip(m, old, n_old, newv, n_new, w.f)) {
@@ -424,8 +420,7 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
   st.qual.assign(m.cap, 0.0);
   // the starting qualities, on all threads
   parallel_for(0, m0, threads, [&](index_t t) {
-    const index_t* q = m.tet(t);
-    st.qual[t] = quality(points, opt.metric, q[0], q[1], q[2], q[3]);
+    st.qual[t] = quality_row(points, opt.metric, m.tet(t));
   });
   double floor = opt.floor;
   if (floor != floor) {  // NaN: the input's minimum

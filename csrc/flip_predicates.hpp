@@ -112,9 +112,13 @@ inline double quality_of(int metric, bool check, const double* p0, const double*
   const double ax = p1[0] - p0[0], ay = p1[1] - p0[1], az = p1[2] - p0[2];
   const double bx = p2[0] - p0[0], by = p2[1] - p0[1], bz = p2[2] - p0[2];
   const double cx = p3[0] - p0[0], cy = p3[1] - p0[1], cz = p3[2] - p0[2];
-  const double bcx = by * cz - bz * cy, bcy = bz * cx - bx * cz, bcz = bx * cy - by * cx;
-  const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
-  const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
+  // cross products
+  const double bcx = by * cz - bz * cy, bcy = bz * cx - bx * cz;
+  const double bcz = bx * cy - by * cx;
+  const double cax = cy * az - cz * ay, cay = cz * ax - cx * az;
+  const double caz = cx * ay - cy * ax;
+  const double abx = ay * bz - az * by, aby = az * bx - ax * bz;
+  const double abz = ax * by - ay * bx;
   const double det = ax * bcx + ay * bcy + az * bcz;
   const double la = ax * ax + ay * ay + az * az;
   const double lb = bx * bx + by * by + bz * bz;
@@ -184,6 +188,17 @@ inline double quality(Points points, int metric, index_t i0, index_t i1, index_t
 inline double tet_quality(Points points, int metric, index_t a, index_t b, index_t c,
                           index_t d) {
   return quality_of(metric, true, points[a], points[b], points[c], points[d]);
+}
+
+// The same three of a tet given as a row of four point indices.
+inline double orient_row(Points points, const index_t* r) {
+  return orient_scaled(points, r[0], r[1], r[2], r[3]);
+}
+inline double quality_row(Points points, int metric, const index_t* r) {
+  return quality(points, metric, r[0], r[1], r[2], r[3]);
+}
+inline double tet_quality_row(Points points, int metric, const index_t* r) {
+  return tet_quality(points, metric, r[0], r[1], r[2], r[3]);
 }
 
 }  // namespace flip

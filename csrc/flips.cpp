@@ -13,8 +13,7 @@ namespace flip {
 
 void FlipMesh::grow() {
   const index_t new_cap = cap + cap / 2 + 64;
-  tets.grow(4 * cap, 4 * new_cap, 0);
-  nbr.grow(4 * cap, 4 * new_cap, -1);
+  slots.grow(cap, new_cap, Slot{{0, 0, 0, 0}, {-1, -1, -1, -1}});
   lk.grow(4 * cap, 4 * new_cap, false);
   parent.grow(cap, new_cap, -1);
   alive.grow(cap, new_cap, false);
@@ -133,8 +132,7 @@ int ring_tets(index_t u, index_t v, const index_t* ring_p, const index_t (*tris)
 
 bool all_positive(Points points, const index_t (*newv)[4], int n_new) {
   for (int s = 0; s < n_new; ++s) {
-    const double o = orient_scaled(points, newv[s][0], newv[s][1], newv[s][2], newv[s][3]);
-    if (!(o > VOLUME_EPS)) return false;
+    if (!(orient_row(points, newv[s]) > VOLUME_EPS)) return false;
   }
   return true;
 }
@@ -187,7 +185,8 @@ bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv
       }
       if (found == -1) {
         for (int q = 0; q < n_out; ++q) {
-          if (face_has(f0, f1, f2, m.tet(w.outer[q][0]), static_cast<int>(w.outer[q][1]))) {
+          const int skip = static_cast<int>(w.outer[q][1]);
+          if (face_has(f0, f1, f2, m.tet(w.outer[q][0]), skip)) {
             found = q;
             break;
           }

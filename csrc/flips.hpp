@@ -39,9 +39,15 @@ class Store {
   std::unique_ptr<T[]> p_;
 };
 
+// One tet: its corners and its neighbours on one cache line, as the flips
+// read them together.
+struct alignas(64) Slot {
+  index_t v[4];   // positively oriented while alive
+  index_t nb[4];  // across the face omitting local k, -1 none
+};
+
 struct FlipMesh {
-  Store<index_t> tets;    // 4 per slot, positively oriented while alive
-  Store<index_t> nbr;     // 4 per slot: across the face omitting local k, -1 none
+  Store<Slot> slots;
   Store<bool> lk;         // 4 per slot: that face is never removed
   Store<index_t> parent;  // input tet whose cell data the slot inherits
   Store<bool> alive;
@@ -50,8 +56,8 @@ struct FlipMesh {
   index_t n_used = 0;     // slots ever used (retriangulate's ctr[0])
   index_t n_free = 0;     // free-list length (ctr[1])
 
-  index_t* tet(index_t t) const { return tets.data() + 4 * t; }
-  index_t* nb(index_t t) const { return nbr.data() + 4 * t; }
+  index_t* tet(index_t t) const { return slots.data()[t].v; }
+  index_t* nb(index_t t) const { return slots.data()[t].nb; }
   bool* lock(index_t t) const { return lk.data() + 4 * t; }
   // 1.5 times the capacity plus 64, new slots dead and unlinked
   void grow();

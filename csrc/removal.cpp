@@ -118,7 +118,7 @@ int sandwich(const FlipMesh& m, index_t t, int k, index_t* su, index_t* sw,
   const index_t w = opposite_apex(m, t, k, o);
   if (w < 0) return 0;
   index_t a, b, c;  // (u, a, b, c) positive, so (a, c, b, u) is
-  others_of(Tets{m.tets.data(), m.cap}, t, k, a, b, c);
+  others_of(Tets{m.tet(t), 1}, 0, k, a, b, c);  // the row of t alone
   su[0] = t;
   sw[0] = o;
   tri[0][0] = a;
@@ -199,14 +199,14 @@ bool new_tets_pass(Points points, int metric, const index_t (*newv)[4], int n_ne
                    double* q_new) {
   double acc = 0.0;
   for (int s = 0; s < n_new; ++s) {
-    const double q =
-        tet_quality(points, metric, newv[s][0], newv[s][1], newv[s][2], newv[s][3]);
+    const double q = tet_quality_row(points, metric, newv[s]);
     q_new[s] = q;
     acc += q - shift;
     bool ok;
     if (by_sum) {
       // every tet not scored yet counted at its best, QMAX
-      ok = q >= lo && acc + static_cast<double>(n_new - 1 - s) * (QMAX - shift) > target;
+      const double rest = static_cast<double>(n_new - 1 - s) * (QMAX - shift);
+      ok = q >= lo && acc + rest > target;
     } else {
       ok = q > lo;
     }
@@ -219,12 +219,10 @@ bool guard_holds(Points points, const FlipMesh& m, const index_t* old, int n_old
                  const index_t (*newv)[4], int n_new, int guard, double guard_floor) {
   double lo = guard_floor;
   for (int s = 0; s < n_old; ++s) {
-    const index_t* r = m.tet(old[s]);
-    lo = std::min(lo, quality(points, guard, r[0], r[1], r[2], r[3]));
+    lo = std::min(lo, quality_row(points, guard, m.tet(old[s])));
   }
   for (int s = 0; s < n_new; ++s) {
-    const double q = quality(points, guard, newv[s][0], newv[s][1], newv[s][2], newv[s][3]);
-    if (q < lo) return false;
+    if (quality_row(points, guard, newv[s]) < lo) return false;
   }
   return true;
 }

@@ -1086,7 +1086,9 @@ def test_ring_dynamic_programme_matches_brute_force(
     tris = np.empty((rt.MAX_RING - 2, 3), dtype=np.int64)
 
     def run(by_sum: bool, lo: float, mu: float, target: float) -> float:
-        return rt._best_ring(points, code, u, v, ring_p, n, by_sum, lo, mu, target, tris)
+        return rt._best_ring(
+            points, code, u, v, ring_p, n, by_sum, lo, mu, target, tris
+        )
 
     def chosen() -> np.ndarray:
         got = ring_scores(points, u, v, ring_p, tris[: n - 2].tolist(), metric)
