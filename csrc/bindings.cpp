@@ -104,10 +104,13 @@ void flip_check(const PointsIn& points, const TetsIn& tets, const TetsIn& nbr,
           "flips: neighbors and locked need one row per tet");
   const index_t n = static_cast<index_t>(points.shape(0));
   const index_t m = static_cast<index_t>(tets.shape(0));
+  bool tets_ok = true, nbr_ok = true;
   for (index_t i = 0; i < 4 * m; ++i) {
-    require(0 <= tets.data()[i] && tets.data()[i] < n, "flips: tet index out of range");
-    require(-1 <= nbr.data()[i] && nbr.data()[i] < m, "flips: neighbor out of range");
+    tets_ok &= 0 <= tets.data()[i] && tets.data()[i] < n;
+    nbr_ok &= -1 <= nbr.data()[i] && nbr.data()[i] < m;
   }
+  require(tets_ok, "flips: tet index out of range");
+  require(nbr_ok, "flips: neighbor out of range");
   require(-1 <= guard && guard < 4, "flips: guard must be -1..3");
 }
 
