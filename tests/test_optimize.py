@@ -62,13 +62,15 @@ def test_mean_smoothing_raises_total_and_keeps_floors():
 
 
 def test_kernel_metrics_match_numpy():
-    from odt_cli.engine.kernels import corner_quality
+    from odt_cli.engine.kernels import tet_qualities
 
     rng = np.random.default_rng(3)
-    tp = rng.normal(size=(30, 4, 3))
+    points = rng.normal(size=(120, 3))
+    tets = np.arange(120, dtype=np.int64).reshape(30, 4)
+    tp = points[tets]
     sign = np.sign(np.linalg.det(tp[:, 1:] - tp[:, :1]))
     for name, measure in MEASURES.items():
-        got = np.array([corner_quality(METRIC_IDS[name], *t) for t in tp])
+        got = tet_qualities(points, tets, METRIC_IDS[name])
         assert np.allclose(got, sign * measure(tp))
 
 
