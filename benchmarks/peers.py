@@ -986,9 +986,11 @@ def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str,
             # wait4 gives the resource usage of exactly this child
             _, status, usage = os.wait4(proc.pid, 0)
             wall = time.perf_counter() - start
+            # reaped by wait4: tell Popen, or it warns "still running"
+            proc.returncode = os.waitstatus_to_exitcode(status)
             log.seek(0)
             err = log.read()
-        code = os.waitstatus_to_exitcode(status)
+        code = proc.returncode
         if code != 0:
             return {"error": f"exit {code}: {err.strip()[-200:]}"}
         data = json.loads(report.read_text())
