@@ -909,6 +909,9 @@ class ProcessStats:
         The ``PeerRun`` the child reported, as a dict.
     log : str
         Combined stdout/stderr of the child.
+    cpu_seconds : float
+        User + system CPU time of the child (``ru_utime + ru_stime``): unlike
+        the wall time, it does not grow when other processes share the cores.
     """
 
     wall_seconds: float
@@ -916,6 +919,7 @@ class ProcessStats:
     returncode: int
     run: dict[str, Any] | None
     log: str
+    cpu_seconds: float = 0.0
 
 
 def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
@@ -957,13 +961,15 @@ def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
     for line in text.splitlines():
         if line.startswith(RESULT_PREFIX):
             run = json.loads(line[len(RESULT_PREFIX) :])
-    return ProcessStats(wall, usage.ru_maxrss / 1024.0, proc.returncode, run, text)
+    cpu = usage.ru_utime + usage.ru_stime
+    return ProcessStats(wall, usage.ru_maxrss / 1024.0, proc.returncode, run, text, cpu)
 
 
 def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str, Any]:
     """One whole ``odt improve IN OUT --quiet --json ... ARGS`` process.
 
-    Returns ``{"wall_seconds", "peak_rss_mb", "report"}`` (the JSON report), or
+    Returns ``{"wall_seconds", "peak_rss_mb", "cpu_seconds", "report"}`` (the
+    JSON report; CPU time is user + system), or
     ``{"error": ...}`` with the end of its stderr when it fails.
     """
     with tempfile.TemporaryDirectory() as tmp:
@@ -997,6 +1003,7 @@ def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str,
     return {
         "wall_seconds": wall,
         "peak_rss_mb": usage.ru_maxrss / 1024.0,
+        "cpu_seconds": usage.ru_utime + usage.ru_stime,
         "report": data,
     }
 

@@ -23,7 +23,8 @@ independently of odt's engine:
   same count and every boundary vertex at its index: odt does; marked ``i``),
   else the count ratio ``n_a / n_b`` of the fine zone (marked ``c``);
 * min / mean radius ratio, dihedral range, tets, vertices, whole-process
-  seconds, and whether the boundary vertices are the same set of positions.
+  seconds (wall, and CPU: the wall time grows on a shared machine), and
+  whether the boundary vertices are the same set of positions.
 
 Until odt has ``--sizing`` (it exits 2 with "No such option"), odt runs without
 it, labelled "odt (no --sizing yet)"; the script uses the option as soon as the
@@ -266,6 +267,7 @@ LABELS = {
     "mmg-noinsert": "mmg -noinsert",
     "gmsh": "gmsh",
 }
+LABEL_WIDTH = 26  # the longest label and " x100"
 
 
 def sizing_unsupported(error: str) -> bool:
@@ -378,7 +380,7 @@ def run_one(
         row["run"] = key
         if "error" in res:
             return {**row, "error": res["error"]}
-        row["seconds"] = res["wall_seconds"]
+        row["seconds"], row["cpu_seconds"] = res["wall_seconds"], res["cpu_seconds"]
     else:
         out = out_dir / f"{ref.name}.{run}{peers.DEFAULT_SUFFIX[run]}"
         proc = peers.run_peer_process(run, in_path, out)
@@ -386,7 +388,7 @@ def run_one(
         if proc.returncode != 0 or proc.run is None:
             tail = " | ".join(proc.log.strip().splitlines()[-2:])
             return {**row, "error": f"exit {proc.returncode}: {tail}"}
-        row["seconds"] = proc.wall_seconds
+        row["seconds"], row["cpu_seconds"] = proc.wall_seconds, proc.cpu_seconds
     row.update(measure(ref, peers.read_tet_mesh(out)))
     return row
 
@@ -437,8 +439,9 @@ def print_reference(ref: Reference, seconds: float) -> None:
         f"{q['dihedral_min']:.1f}-{q['dihedral_max']:.1f}"
     )
     print(
-        f"  {'run':<22} {'tets':>7} {'verts':>7} {'worst bin':>14} {'fine kept':>10} "
-        f"{'rho min / mean':>15} {'dihedral':>11} {'bnd':>4} {'s':>6}"
+        f"  {'run':<{LABEL_WIDTH}} {'tets':>7} {'verts':>7} {'worst bin':>14} "
+        f"{'fine kept':>10} {'rho min / mean':>15} {'dihedral':>11} {'bnd':>4} "
+        f"{'wall s':>6} {'cpu s':>6}"
     )
 
 
@@ -446,14 +449,16 @@ def print_row(row: dict[str, Any]) -> None:
     """One run: the summary line and its per-bin ratios."""
     label = LABELS[row["run"]] + ("" if row["cycles"] == 10 else f" x{row['cycles']}")
     if "error" in row:
-        print(f"  {label:<22} ! {row['error']}", flush=True)
+        print(f"  {label:<{LABEL_WIDTH}} ! {row['error']}", flush=True)
         return
     print(
-        f"  {label:<22} {row['tets']:>7} {row['vertices']:>7} {_worst(row):>14} "
-        f"{_fine(row):>10} {_rho(row):>15} {_dihedral(row):>11} "
-        f"{'yes' if row['boundary_kept'] else 'NO':>4} {row['seconds']:>6.2f}"
+        f"  {label:<{LABEL_WIDTH}} {row['tets']:>7} {row['vertices']:>7} "
+        f"{_worst(row):>14} {_fine(row):>10} {_rho(row):>15} {_dihedral(row):>11} "
+        f"{'yes' if row['boundary_kept'] else 'NO':>4} {row['seconds']:>6.2f} "
+        f"{row['cpu_seconds']:>6.2f}"
     )
-    print("  " + " " * 22 + " per bin " + " ".join(_fmt(r) for r in row["ratios"]))
+    ratios = " ".join(_fmt(r) for r in row["ratios"])
+    print("  " + " " * LABEL_WIDTH + " per bin " + ratios)
 
 
 def markdown(
@@ -463,18 +468,19 @@ def markdown(
     table, as Markdown of at most about 100 columns."""
     done = [r for r in rows if "error" not in r]
     lines = [
-        "| mesh | run | worst bin | fine kept | min / mean rho | dihedral | s |",
+        "| mesh | run | worst bin | fine kept | min / mean rho | dihedral | s (cpu) |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in done:
         lines.append(
             f"| {r['mesh']} | {LABELS[r['run']]} | {_worst(r)} | {_fine(r)} | "
-            f"{_rho(r)} | {_dihedral(r)} | {r['seconds']:.1f} |"
+            f"{_rho(r)} | {_dihedral(r)} | "
+            f"{r['seconds']:.1f} ({r['cpu_seconds']:.1f}) |"
         )
     lines.append("")
     lines.append(
         "Fine kept: `i` by vertex index, `c` by counts (the tool renumbers or "
-        "adds vertices)."
+        "adds vertices). Seconds: wall time of the whole process (CPU time)."
     )
     width = max(len(ref.counts) for ref in refs)
     head = "| mesh | run | " + " | ".join(f"bin {j + 1}" for j in range(width)) + " |"
@@ -490,10 +496,15 @@ def markdown(
                     f"| | {LABELS[r['run']]} | " + " | ".join(cells) + " |"
                 )
     if drift:
-        lines += ["", "| mesh | 100 - 10 cycles per bin | max abs |", "|---|---|---|"]
+        lines += [
+            "",
+            "| mesh | size ratio, 100 - 10 cycles, per bin | max abs | fine kept |",
+            "|---|---|---|---|",
+        ]
         for d in drift:
             diff = " ".join(f"{x:+.2f}" for x in d["diff"])
-            lines.append(f"| {d['mesh']} | {diff} | {d['max_abs']:.3f} |")
+            kept = f"{100 * d['fine_10']:.0f} % -> {100 * d['fine_100']:.0f} %"
+            lines.append(f"| {d['mesh']} | {diff} | {d['max_abs']:.3f} | {kept} |")
     return "\n".join(lines) + "\n"
 
 
@@ -514,13 +525,16 @@ def _drift(
     if "error" in at_10 or "error" in at_100:
         return None
     diff = np.asarray(at_100["ratios"]) - np.asarray(at_10["ratios"])
-    print("  " + " " * 22 + " 100 - 10 " + " ".join(f"{x:+.2f}" for x in diff))
+    print("  " + " " * LABEL_WIDTH + " 100-10  " + " ".join(f"{x:+.2f}" for x in diff))
     return {
         "mesh": ref.name,
         "run": at_100["run"],
         "diff": diff.tolist(),
         "max_abs": float(np.max(np.abs(diff))),
+        "fine_10": at_10["fine_kept"],
+        "fine_100": at_100["fine_kept"],
         "seconds_100": at_100["seconds"],
+        "cpu_seconds_100": at_100["cpu_seconds"],
     }
 
 
