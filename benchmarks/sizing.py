@@ -604,7 +604,7 @@ def _bench(ns: argparse.Namespace, runs: list[str], out_dir: Path) -> int:
             if found is not None:
                 drift.append(found)
     if odt.has_sizing is False:
-        print("\nodt has no --sizing yet: it ran with its default (formula (5)).")
+        print("\nodt has no --sizing option yet: it ran with the engine's default.")
     if ns.markdown:
         print("\n" + markdown(refs, rows, drift))
     if ns.json:
