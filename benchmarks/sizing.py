@@ -381,6 +381,9 @@ def run_one(
         if "error" in res:
             return {**row, "error": res["error"]}
         row["seconds"], row["cpu_seconds"] = res["wall_seconds"], res["cpu_seconds"]
+        report = res.get("report", {})
+        row["stop_reason"] = report.get("stop_reason")
+        row["rolled_back"] = len(report.get("rolled_back", []))
     else:
         out = out_dir / f"{ref.name}.{run}{peers.DEFAULT_SUFFIX[run]}"
         proc = peers.run_peer_process(run, in_path, out)
@@ -458,6 +461,9 @@ def print_row(row: dict[str, Any]) -> None:
         f"{row['cpu_seconds']:>6.2f}"
     )
     ratios = " ".join(_fmt(r) for r in row["ratios"])
+    stop = row.get("stop_reason")
+    if stop is not None and (stop != "cycles" or row["rolled_back"]):
+        ratios += f"   (odt: stop {stop}, {row['rolled_back']} cycles rolled back)"
     print("  " + " " * LABEL_WIDTH + " per bin " + ratios)
 
 
