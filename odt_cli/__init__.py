@@ -11,19 +11,13 @@ pyvista grids when pyvista is installed::
     volume = odt_cli.generate(meshio.read("part.stl"), edge_length=2.0)
 
 The engine works on :class:`TetMesh` (see :mod:`odt_cli.engine.mesh`); heavy
-modules (numpy, meshio, scipy, numba) are imported only when first used, so
-``odt --help`` stays fast.
+modules (numpy, meshio, scipy, the compiled core) are imported only when first
+used, so ``odt --help`` stays fast.
 """
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
-
-try:
-    __version__ = version("odt")
-except PackageNotFoundError:  # running from a source tree without installing
-    __version__ = "0.0.0+unknown"
 
 __all__ = [
     "ImproveOptions",
@@ -43,7 +37,21 @@ _LAZY = {
 }
 
 
+def _version() -> str:
+    # importlib.metadata costs ~0.1 s to import: only when the version is asked
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("odt")
+    except PackageNotFoundError:  # running from a source tree without installing
+        return "0.0.0+unknown"
+
+
 def __getattr__(name: str) -> Any:  # PEP 562: import the API on first use
+    if name == "__version__":
+        value = _version()
+        globals()[name] = value
+        return value
     if name in _LAZY:
         import importlib
 

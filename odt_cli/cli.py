@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING
 
 import click
 
-from . import __version__
 from . import options as opt
 from .console import Exit, bad_input, configure_logging, error
 from .errors import OdtError
@@ -31,13 +30,30 @@ if TYPE_CHECKING:
     from .tasks import Task
 
 
+def _print_version(ctx: click.Context, value: bool) -> None:
+    # the version comes from importlib.metadata (~0.1 s): only when asked
+    if not value or ctx.resilient_parsing:
+        return
+    from . import _version
+
+    click.echo(f"odt, version {_version()}")
+    ctx.exit()
+
+
 @click.group(
     context_settings={
         "help_option_names": ["-h", "--help"],
         "auto_envvar_prefix": opt.ENV_PREFIX,
     }
 )
-@click.version_option(__version__, prog_name="odt")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=lambda ctx, _param, value: _print_version(ctx, value),
+    help="Show the version and exit.",
+)
 @click.option(
     "--debug",
     is_flag=True,
