@@ -1,24 +1,31 @@
 """Running tasks: here, in ``--jobs N`` local processes, or on a Dask cluster.
 
-:class:`Runner` yields each task's outcome as it finishes; :func:`run_batch`
-reports them: an ``Error:`` line per failure as it happens, JSON lines and CSV
-rows in input order, the plot and the summary table at the end.  :func:`single`
-and :func:`finish_single` do the same for one ``IN OUT`` run, where a bad input
-exits 2 at once.
+:class:`Runner` yields each task's outcome as it finishes and passes on the
+events the tasks report (from worker processes through a queue); :func:`run_batch`
+shows and reports them: an ``Error:`` line per failure as it happens, each JSON
+line and CSV row written as soon as its input (and every earlier one) is done,
+the plot and the summary table at the end.  Interrupted (Ctrl-C), it keeps what
+finished, says what did not, and re-raises for ``run`` to exit 130.
+:func:`single` and :func:`finish_single` do the same for one ``IN OUT`` run,
+where a bad input exits 2 at once.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from .console import Exit, bad_input, console, emit, error, note
-from .errors import OdtError
-from .tasks import TASKS, Outcome, Task, internal_outcome, run_task
+from .errors import CoreMissingError, OdtError
+from .progress import NORMAL, QUIET, Display, Event
+from .tasks import Outcome, Task, internal_outcome, perform, run_task
+
+OnEvent = Callable[[int, Event], None]
 
 
 class Runner:
@@ -33,6 +40,7 @@ class Runner:
 
         self.jobs, self.scheduler, self.debug = jobs, scheduler, debug
         self.client: Any = None
+        self.pool: Any = None
         if scheduler:
             try:
                 from distributed import Client
@@ -49,52 +57,69 @@ class Runner:
                     f"({type(err).__name__}: {err})"
                 ) from None
 
-    def run(self, tasks: Sequence[Task]) -> Iterator[tuple[int, Outcome]]:
-        """Yield ``(index, outcome)`` for every task, as each finishes."""
+    def run(
+        self, tasks: Sequence[Task], on_event: OnEvent | None = None
+    ) -> Iterator[tuple[int, Outcome]]:
+        """Yield ``(index, outcome)`` for every task, as each finishes.
+
+        ``on_event(index, event)`` gets the tasks' stage and cycle events (not
+        from a Dask cluster), each before its task's outcome.
+        """
         if self.client is not None:
             yield from self._dask(tasks)
         elif self.jobs > 1 and len(tasks) > 1:
-            yield from self._processes(tasks, min(self.jobs, len(tasks)))
+            yield from self._processes(tasks, min(self.jobs, len(tasks)), on_event)
         else:
             for i, task in enumerate(tasks):
-                yield i, run_task(task)
+                sink = None if on_event is None else _bind(on_event, i)
+                yield i, run_task(task, sink)
 
     def close(self) -> None:
+        """Stop whatever still runs (after an interrupt) and let go of it."""
+        if self.pool is not None:
+            _stop_pool(self.pool)
+            self.pool = None
         if self.client is not None:
             self.client.close()
             self.client = None
 
     def _processes(
-        self, tasks: Sequence[Task], workers: int
+        self, tasks: Sequence[Task], workers: int, on_event: OnEvent | None
     ) -> Iterator[tuple[int, Outcome]]:
         import concurrent.futures as cf
         import multiprocessing
 
+        from .engine.core import available_cores
+
         # share the cores: fTetWild and the engine's compiled loops are threaded
-        threads = max(1, (os.cpu_count() or 1) // workers)
+        explicit = tasks[0].threads > 0
+        threads = tasks[0].threads if explicit else max(1, available_cores() // workers)
         # spawn, not fork: a forked child of a process whose BLAS or numba
         # threads are running can deadlock
-        pool = cf.ProcessPoolExecutor(
+        context = multiprocessing.get_context("spawn")
+        events = context.SimpleQueue() if on_event is not None else None
+        self.pool = pool = cf.ProcessPoolExecutor(
             max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=context,
             initializer=_init_worker,
-            initargs=(threads, self.debug),
+            initargs=(threads, explicit, self.debug, events),
         )
-        try:
-            futures = {
-                pool.submit(run_task, replace(task, threads=threads)): i
-                for i, task in enumerate(tasks)
-            }
-            for future in cf.as_completed(futures):
+        futures = {
+            pool.submit(_in_worker, replace(task, threads=threads), i): i
+            for i, task in enumerate(tasks)
+        }
+        pending = set(futures)
+        while pending:
+            done, pending = cf.wait(pending, timeout=0.1, return_when="FIRST_COMPLETED")
+            _drain(events, on_event)
+            for future in sorted(done, key=futures.__getitem__):
                 i = futures[future]
                 try:
                     outcome = future.result()
                 except Exception as err:  # the worker died (memory, signal, ...)
                     outcome = internal_outcome(tasks[i], err)
                 yield i, outcome
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+        self.pool = None
         pool.shutdown()
 
     def _dask(self, tasks: Sequence[Task]) -> Iterator[tuple[int, Outcome]]:
@@ -120,34 +145,105 @@ class Runner:
             raise
 
 
-def _init_worker(threads: int, debug: bool) -> None:
-    """Set up a local worker process: thread budget (before numba loads), logging."""
+def _bind(on_event: OnEvent, index: int) -> Callable[[Event], None]:
+    return lambda event: on_event(index, event)
+
+
+def _drain(events: Any, on_event: OnEvent | None) -> None:
+    while events is not None and on_event is not None and not events.empty():
+        on_event(*events.get())
+
+
+def _stop_pool(pool: Any) -> None:
+    """Cancel what has not started and end the workers (they clean up first)."""
+    # shutdown() forgets the processes: take them first
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()  # SIGTERM: see _on_terminate
+    for proc in procs:
+        proc.join(timeout=5)
+        if proc.is_alive():  # inside a long compiled loop: no clean-up possible
+            proc.kill()
+            proc.join(timeout=5)
+
+
+# ------------------------------------------------------------ worker side
+_EVENTS: Any = None  # the queue to the parent's display, in a worker process
+_BUSY = False  # whether the worker is running a task
+
+
+class _Terminated(BaseException):
+    """Raised in a worker's task when the parent ends it (after a Ctrl-C)."""
+
+
+def _on_terminate(signum: int, frame: Any) -> None:
+    if _BUSY:
+        raise _Terminated  # unwinds the task: a half-written output is removed
+    os._exit(128 + signum)
+
+
+def _init_worker(threads: int, explicit: bool, debug: bool, events: Any) -> None:
+    """Set up a local worker process: signals, thread budget, logging, events.
+
+    Ctrl-C reaches every process of the terminal's group: the workers ignore it
+    and the parent ends them, so no worker prints a traceback.
+    """
+    global _EVENTS
     from .console import configure_logging
 
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(threads))
-    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_terminate)
+    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS"):  # before numba loads
+        if explicit:
+            os.environ[name] = str(threads)
+        else:
+            os.environ.setdefault(name, str(threads))
     configure_logging(debug)
+    _EVENTS = events
 
 
-def in_order(
-    results: Iterator[tuple[int, Outcome]], n: int
-) -> Iterator[tuple[Outcome, bool]]:
-    """Yield ``(outcome, finished_now)`` for each finished task, then flush in order.
+def _in_worker(task: Task, index: int) -> Outcome:
+    global _BUSY
+    sink = None
+    if _EVENTS is not None:
+        queue = _EVENTS
 
-    Every outcome is yielded once with ``finished_now=True`` as soon as it arrives
-    (for progress lines), and once more with ``False`` in input order, as soon as
-    all earlier ones are in (for output that must follow the inputs' order).
-    """
-    done: list[Outcome | None] = [None] * n
-    next_i = 0
-    for i, outcome in results:
-        done[i] = outcome
-        yield outcome, True
-        while next_i < n and done[next_i] is not None:
-            ready = done[next_i]
-            assert ready is not None
-            yield ready, False
-            next_i += 1
+        def sink(event: Event) -> None:
+            queue.put((index, event))
+
+    _BUSY = True
+    try:
+        return run_task(task, sink)
+    except _Terminated:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _BUSY = False
+
+
+class InOrder:
+    """Hands out finished outcomes in input order, as soon as each can go."""
+
+    def __init__(self, n: int) -> None:
+        self.done: list[Outcome | None] = [None] * n
+        self.next = 0
+
+    def add(self, i: int, outcome: Outcome) -> list[Outcome]:
+        """Record ``outcome``; return those now ready, in input order."""
+        self.done[i] = outcome
+        ready = []
+        while self.next < len(self.done) and self.done[self.next] is not None:
+            ready.append(self.done[self.next])
+            self.next += 1
+        return [o for o in ready if o is not None]
+
+    def held(self) -> list[Outcome]:
+        """Finished outcomes still waiting for an earlier input."""
+        return [o for o in self.done[self.next :] if o is not None]
+
+    def missing(self) -> list[int]:
+        """The inputs not finished."""
+        return [i for i, o in enumerate(self.done) if o is None]
 
 
 def exit_status(outcomes: Sequence[Outcome]) -> Exit:
@@ -157,6 +253,20 @@ def exit_status(outcomes: Sequence[Outcome]) -> Exit:
     if any(not o.ok for o in outcomes):
         return Exit.BAD_INPUT
     return Exit.OK
+
+
+def below_target(outcomes: Sequence[Outcome], fail_below: float | None) -> bool:
+    """Say which results are under ``--fail-below`` (one line each, even with -q)."""
+    if fail_below is None:
+        return False
+    low = [o for o in outcomes if o.ok and o.after.radius_ratio_min < fail_below]
+    for o in low:
+        name = o.dst if o.kind == "improve" else o.src
+        note(
+            f"{name}: minimum radius ratio {o.after.radius_ratio_min:.6g} is below "
+            f"--fail-below {fail_below:g}"
+        )
+    return bool(low)
 
 
 # ------------------------------------------------------------------ reports
@@ -169,21 +279,16 @@ class Reports:
     plot: Path | None = None
 
 
-def require_plotting() -> None:
-    """Refuse ``--plot`` before any work when matplotlib is missing."""
-    from .errors import UsageError
+def require_plotting(path: Path) -> None:
+    """Refuse ``--plot`` before any work: matplotlib missing, or an unknown suffix."""
+    from .report import plot_format
 
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        raise UsageError(
-            "--plot needs matplotlib; install it with pip install 'odt[plot]'"
-        ) from None
+    plot_format(path)
 
 
 def write_plot(path: Path, outcomes: Sequence[Outcome], title: str) -> None:
     from .paths import write_bytes_atomic
-    from .report import add_histograms, histogram_png
+    from .report import add_histograms, histogram_png, plot_format
 
     before = after = None
     for outcome in outcomes:
@@ -194,7 +299,72 @@ def write_plot(path: Path, outcomes: Sequence[Outcome], title: str) -> None:
     if before is None:
         note(f"{path}: not drawn, no input succeeded")
         return
-    write_bytes_atomic(path, histogram_png(before, after, title))
+    image = histogram_png(before, after, title, file_format=plot_format(path))
+    write_bytes_atomic(path, image)
+
+
+class _Streams:
+    """A batch's ``--json`` lines and ``--csv`` rows, written as inputs finish."""
+
+    def __init__(self, reports: Reports, kind: str) -> None:
+        import csv
+
+        from .report import IMPROVE_CSV_FIELDS, STATS_CSV_FIELDS
+
+        self.kind = kind
+        self.files: list[TextIO] = []
+        self.json = self._open(reports.json)
+        self.csv_out = self._open(reports.csv)
+        self.fields = STATS_CSV_FIELDS if kind == "stats" else IMPROVE_CSV_FIELDS
+        self.csv: Any = None
+        if self.csv_out is not None:
+            self.csv = csv.DictWriter(
+                self.csv_out, fieldnames=list(self.fields), lineterminator="\n"
+            )
+            self.csv.writeheader()
+            self.csv_out.flush()
+
+    def _open(self, value: str | None) -> TextIO | None:
+        from .errors import MeshWriteError
+
+        if not value:
+            return None
+        if value == "-":
+            return sys.stdout
+        try:
+            fh = open(value, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        except OSError as err:
+            raise MeshWriteError(
+                f"{value}: cannot write ({err.strerror or err})"
+            ) from None
+        self.files.append(fh)
+        return fh
+
+    def write(self, outcome: Outcome) -> None:
+        from .report import csv_row_values, improve_csv_rows, stats_csv_row
+
+        if self.json is not None:
+            self.json.write(_dumps(outcome.json_line()) + "\n")
+            self.json.flush()
+        if self.csv is not None:
+            if not outcome.ok:
+                rows = [
+                    {"file": outcome.src, "output": outcome.dst, "error": outcome.error}
+                ]
+            elif self.kind == "stats":
+                rows = [stats_csv_row(outcome.report or {})]
+            elif self.kind == "improve":
+                rows = improve_csv_rows(outcome.report or {})
+            else:
+                rows = []
+            for row in rows:
+                self.csv.writerow(csv_row_values(self.fields, row))
+            self.csv_out.flush()  # type: ignore[union-attr]
+
+    def close(self) -> None:
+        for fh in self.files:
+            fh.close()
+        self.files = []
 
 
 def _write_report(value: str | None, text: str) -> None:
@@ -207,24 +377,28 @@ def _write_report(value: str | None, text: str) -> None:
         write_text_atomic(Path(value), text)
 
 
-# -------------------------------------------------------------------- single
-def single(task: Task, *, quiet: bool, cycles: int) -> Outcome:
-    """Run one IN OUT task here: bad input exits 2, a bug propagates to ``run``."""
-    from .progress import CycleBar, compile_note
+def _dumps(obj: Any, indent: int | None = None) -> str:
+    import json
 
-    con = console()
-    show = not quiet and con.is_terminal
-    if task.kind == "improve":
-        compile_note(con, quiet)
+    return json.dumps(obj, indent=indent)
+
+
+# -------------------------------------------------------------------- single
+def single(task: Task, *, verbosity: int) -> Outcome:
+    """Run one IN OUT task here: bad input exits 2, a bug propagates to ``run``."""
+    cycles = getattr(task.options, "cycles", 0)
     try:
-        with CycleBar(con, cycles, show) as advance:
-            return TASKS[task.kind](task, advance)
+        with Display([task.src_label], verbosity=verbosity, cycles=cycles) as display:
+            return perform(task, _bind(display.event, 0))
+    except CoreMissingError as err:
+        error(err)
+        sys.exit(Exit.INTERNAL)
     except OdtError as err:
         bad_input(err)
 
 
 def finish_single(
-    outcome: Outcome, reports: Reports, *, quiet: bool, kind: str
+    outcome: Outcome, reports: Reports, *, verbosity: int, kind: str
 ) -> None:
     """Write the reports of one IN OUT run and print its table."""
     from .paths import write_text_atomic
@@ -236,8 +410,7 @@ def finish_single(
         render_stats,
     )
 
-    report = outcome.report
-    assert report is not None
+    report = outcome.json_line()
     try:
         if reports.json == "-":
             emit(_dumps(report))
@@ -252,7 +425,7 @@ def finish_single(
             write_plot(reports.plot, [outcome], f"{Path(outcome.src).name}: {what}")
     except OdtError as err:
         bad_input(err)
-    if quiet:
+    if verbosity <= QUIET:
         return
     con = console()
     if kind == "improve":
@@ -265,87 +438,79 @@ def finish_single(
             note(f"{key}: {value}")
 
 
-def _dumps(obj: Any, indent: int | None = None) -> str:
-    import json
-
-    return json.dumps(obj, indent=indent)
-
-
 # --------------------------------------------------------------------- batch
 def run_batch(
     runner: Runner,
     tasks: Sequence[Task],
     reports: Reports,
     *,
-    quiet: bool,
+    verbosity: int,
     debug: bool,
 ) -> list[Outcome]:
-    """Run a batch; stream JSON lines in input order; write the reports; summarise.
+    """Run a batch: show its progress, write each JSON line and CSV row as its
+    input finishes (in input order), then the plot and the summary table.
 
     ``odt stats`` passes its tasks here too: its rows go to stdout, its table
-    (and, for up to three files, histograms) to stderr.
+    (and, for up to three files, histograms) to stderr; it shows no per-stage
+    lines unless ``-v``.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        After saying which inputs did not finish; what finished is written.
     """
-    from .report import (
-        IMPROVE_CSV_FIELDS,
-        STATS_CSV_FIELDS,
-        csv_text,
-        improve_csv_rows,
-        render_batch,
-        render_stats,
-        stats_csv_row,
-    )
+    from .report import render_batch, render_stats
 
-    stats = bool(tasks) and tasks[0].kind == "stats"
-    outcomes: list[Outcome] = []
-    lines: list[str] = []
-    csv_rows: list[dict[str, Any]] = []
-    n, finished = len(tasks), 0
-    if tasks and tasks[0].kind == "improve":
-        from .progress import compile_note
-
-        compile_note(console(), quiet)
+    kind = tasks[0].kind if tasks else "stats"
+    stats = kind == "stats"
+    n = len(tasks)
     try:
-        for outcome, now in in_order(runner.run(tasks), n):
-            if now:
-                finished += 1
+        streams = _Streams(reports, kind)
+    except OdtError as err:
+        bad_input(err)
+    order = InOrder(n)
+    outcomes: list[Outcome] = []
+    display = Display(
+        [t.src_label for t in tasks],
+        verbosity=verbosity if not stats or verbosity != NORMAL else QUIET,
+        cycles=getattr(tasks[0].options, "cycles", 0) if tasks else 0,
+        batch=not stats,
+    )
+    results = runner.run(tasks, display.event)
+    try:
+        with display:
+            for i, outcome in results:
                 if not outcome.ok:
+                    display.finished()
                     error(outcome.error or "")
                     if outcome.trace and debug:
                         sys.stderr.write(outcome.trace)
-                elif not quiet and not stats:
-                    note(f"[{finished}/{n}] {outcome.src} -> {outcome.dst}")
-                continue
-            outcomes.append(outcome)
-            line = _dumps(outcome.json_line())
-            if reports.json == "-":
-                emit(line)
-            elif reports.json:
-                lines.append(line)
-            if outcome.ok and stats:
-                assert outcome.report is not None
-                csv_rows.append(stats_csv_row(outcome.report))
-            elif outcome.ok and outcome.report and "cycles" in outcome.report:
-                csv_rows.extend(improve_csv_rows(outcome.report))
-            elif not outcome.ok:
-                csv_rows.append(
-                    {"file": outcome.src, "output": outcome.dst, "error": outcome.error}
-                )
-    finally:
+                elif stats:
+                    display.finished()
+                else:
+                    display.finished(
+                        f"[{display.done + 1}/{n}] {outcome.src} -> {outcome.dst} "
+                        f"({outcome.seconds:.1f} s)"
+                    )
+                for ready in order.add(i, outcome):
+                    streams.write(ready)
+                    outcomes.append(ready)
+    except KeyboardInterrupt:
+        results.close()
         runner.close()
+        _interrupted(tasks, order, streams, reports)
+        raise
+    finally:
+        results.close()
+        runner.close()
+        streams.close()
     try:
-        if reports.json and reports.json != "-":
-            from .paths import write_text_atomic
-
-            write_text_atomic(Path(reports.json), "".join(x + "\n" for x in lines))
-        if reports.csv:
-            fields = STATS_CSV_FIELDS if stats else IMPROVE_CSV_FIELDS
-            _write_report(reports.csv, csv_text(fields, csv_rows))
         if reports.plot is not None:
             done = sum(o.ok for o in outcomes)
             write_plot(reports.plot, outcomes, f"{done} meshes, pooled")
     except OdtError as err:
         bad_input(err)
-    if quiet:
+    if verbosity <= QUIET:
         pass
     elif stats:
         rows = [(o.src, o.after) for o in outcomes if o.ok]
@@ -354,6 +519,24 @@ def run_batch(
     else:
         render_batch([_batch_row(o) for o in outcomes], console())
     return outcomes
+
+
+def _interrupted(
+    tasks: Sequence[Task], order: InOrder, streams: _Streams, reports: Reports
+) -> None:
+    """Write what finished but waited for an earlier input; say what did not."""
+    for outcome in order.held():
+        streams.write(outcome)
+    missing = [tasks[i].src_label for i in order.missing()]
+    shown = ", ".join(missing[:5]) + (
+        f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+    )
+    kept = [f for f in (reports.json, reports.csv) if f and f != "-"]
+    note(
+        f"interrupted: {len(tasks) - len(missing)} of {len(tasks)} inputs finished"
+        + (f" (reported in {' and '.join(kept)})" if kept else "")
+        + (f"; not finished: {shown}" if missing else "")
+    )
 
 
 def _batch_row(outcome: Outcome) -> dict[str, Any]:
@@ -370,7 +553,5 @@ def _batch_row(outcome: Outcome) -> dict[str, Any]:
         if b is not None:
             row["min_in"] = f"{b.radius_ratio_min:.3g}"
             row["mean_in"] = f"{b.radius_ratio_mean:.3f}"
-        seconds = (outcome.report or {}).get("seconds")
-        if isinstance(seconds, float):
-            row["seconds"] = f"{seconds:.1f}"
+        row["seconds"] = f"{outcome.seconds:.1f}"
     return row

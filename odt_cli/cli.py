@@ -23,19 +23,40 @@ import click
 
 from . import __version__
 from . import options as opt
-from .console import Exit, bad_input, configure_logging, error
-from .errors import OdtError
+from .console import Exit, bad_input, configure_logging, error, from_interrupt
+from .errors import CoreMissingError, OdtError
 
 if TYPE_CHECKING:
     from .batch import Reports
     from .tasks import Task
 
 
+class Interrupted(BaseException):
+    """Ctrl-C inside a command, on its way to :func:`run` (which exits 130).
+
+    Not a ``KeyboardInterrupt``, which click would meet first and answer with a
+    blank line and "Aborted!".
+    """
+
+
+class _Group(click.Group):
+    def invoke(self, ctx: click.Context) -> object:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            raise Interrupted from None
+        except Exception as err:
+            if from_interrupt(err):
+                raise Interrupted from None
+            raise
+
+
 @click.group(
+    cls=_Group,
     context_settings={
         "help_option_names": ["-h", "--help"],
         "auto_envvar_prefix": opt.ENV_PREFIX,
-    }
+    },
 )
 @click.version_option(__version__, prog_name="odt")
 @click.option(
@@ -91,6 +112,7 @@ def _debug(ctx: click.Context) -> bool:
 @opt.fail_below("Exit with status 3 if some mesh's minimum radius ratio is lower.")
 @opt.jobs("Files read at once, each in its own process.")
 @opt.scheduler("Measure the files on the Dask cluster at ADDRESS (needs odt[dask]).")
+@opt.verbosity("No table (errors and --fail-below lines only).")
 @click.pass_context
 def stats(
     ctx: click.Context,
@@ -101,6 +123,8 @@ def stats(
     fail_below: float | None,
     jobs: int,
     scheduler: str | None,
+    verbose: bool,
+    quiet: bool,
 ) -> None:
     """Print size and quality figures of each MESH.
 
@@ -115,11 +139,12 @@ def stats(
       odt stats *.msh --json | jq .radius_ratio.min
       odt stats *.msh --csv --jobs 4 > quality.csv
     """
-    from .batch import Reports, Runner, exit_status, run_batch
+    from .batch import Reports, Runner, below_target, exit_status, run_batch
     from .errors import UsageError
     from .tasks import Task
 
     try:
+        verbosity = opt.level(ctx, verbose, quiet)
         if as_json and as_csv:
             raise UsageError("--json and --csv cannot both write to stdout")
         runner = Runner(jobs=jobs, scheduler=scheduler, debug=_debug(ctx))
@@ -127,13 +152,11 @@ def stats(
         bad_input(err)
     tasks = [Task("stats", path, threshold=threshold) for path in meshes]
     reports = Reports(json="-" if as_json else None, csv="-" if as_csv else None)
-    outcomes = run_batch(runner, tasks, reports, quiet=False, debug=_debug(ctx))
+    outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
         sys.exit(status)
-    if fail_below is not None and any(
-        o.after.radius_ratio_min < fail_below for o in outcomes
-    ):
+    if below_target(outcomes, fail_below):
         sys.exit(Exit.BELOW_TARGET)
 
 
@@ -146,6 +169,7 @@ def stats(
     type=click.Path(path_type=Path),
 )
 @opt.batch()
+@opt.threads()
 @opt.surface()
 @opt.improve_settings()
 @opt.threshold("Report tets with radius ratio below this.")
@@ -164,10 +188,11 @@ def stats(
     **opt.NO_ENV,
 )
 @opt.plot(
-    "Draw the radius-ratio and dihedral histograms before and after (a "
-    "batch pools its inputs); needs odt[plot]."
+    "Draw the radius-ratio and dihedral histograms before and after (a batch "
+    "pools its inputs) as an image in the format FILE's suffix names (png, jpg, "
+    "pdf, svg, ...); needs matplotlib."
 )
-@opt.quiet("No progress bar and no table.")
+@opt.verbosity("No progress and no table (errors and --fail-below lines only).")
 @click.option(
     "--overwrite",
     is_flag=True,
@@ -183,6 +208,7 @@ def improve(
     out_format: str,
     jobs: int,
     scheduler: str | None,
+    threads: int | None,
     edge_length: float | None,
     envelope: float,
     cycles: int,
@@ -198,6 +224,7 @@ def improve(
     json_path: str | None,
     csv_path: str | None,
     plot_path: Path | None,
+    verbose: bool,
     quiet: bool,
     overwrite: bool,
     fail_below: float | None,
@@ -232,6 +259,7 @@ def improve(
 
     reports = Reports(json=json_path, csv=csv_path, plot=plot_path)
     try:
+        verbosity = opt.level(ctx, verbose, quiet)
         pairs, batch = _prepare(ctx, paths, out_dir, out_format, reports)
         if slide_tolerance > 0 and boundary != "slide":
             raise UsageError("--slide-tolerance needs --boundary slide")
@@ -258,12 +286,13 @@ def improve(
             threshold=threshold,
             edge_length=edge_length,
             envelope=envelope,
+            threads=threads or 0,
             overwrite=overwrite,
             histograms=plot_path is not None,
         )
         for src, dst in pairs
     ]
-    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, quiet, fail_below)
+    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, verbosity, fail_below)
 
 
 @main.command()
@@ -275,14 +304,18 @@ def improve(
     type=click.Path(path_type=Path),
 )
 @opt.batch()
+@opt.threads()
 @opt.surface()
 @opt.threshold("Report tets with radius ratio below this.")
 @opt.json_report(
     "Write the report as JSON to PATH ('-' for stdout); a batch writes one "
     "object per input per line."
 )
-@opt.plot("Draw the radius-ratio and dihedral histograms of the tets; needs odt[plot].")
-@opt.quiet("No table.")
+@opt.plot(
+    "Draw the radius-ratio and dihedral histograms of the tets as an image in "
+    "the format FILE's suffix names (png, jpg, pdf, svg, ...); needs matplotlib."
+)
+@opt.verbosity("No progress and no table (errors only).")
 @click.pass_context
 def generate(
     ctx: click.Context,
@@ -291,11 +324,13 @@ def generate(
     out_format: str,
     jobs: int,
     scheduler: str | None,
+    threads: int | None,
     edge_length: float | None,
     envelope: float,
     threshold: float,
     json_path: str | None,
     plot_path: Path | None,
+    verbose: bool,
     quiet: bool,
 ) -> None:
     """Tetrahedralise the closed triangle SURFACE and write the tets to OUT.
@@ -318,6 +353,7 @@ def generate(
 
     reports = Reports(json=json_path, plot=plot_path)
     try:
+        verbosity = opt.level(ctx, verbose, quiet)
         pairs, batch = _prepare(ctx, paths, out_dir, out_format, reports)
     except OdtError as err:
         bad_input(err)
@@ -329,11 +365,12 @@ def generate(
             threshold=threshold,
             edge_length=edge_length,
             envelope=envelope,
+            threads=threads or 0,
             histograms=plot_path is not None,
         )
         for src, dst in pairs
     ]
-    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, quiet, None)
+    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, verbosity, None)
 
 
 def _prepare(
@@ -358,7 +395,7 @@ def _prepare(
         {"--json": reports.json, "--csv": reports.csv, "--plot": plot}, pairs, out_dir
     )
     if reports.plot is not None:
-        require_plotting()
+        require_plotting(reports.plot)
     return pairs, batch
 
 
@@ -370,22 +407,24 @@ def _run(
     jobs: int,
     scheduler: str | None,
     reports: Reports,
-    quiet: bool,
+    verbosity: int,
     fail_below: float | None,
 ) -> None:
     """Run an improve or generate command's tasks, report them, exit."""
-    from .batch import Runner, exit_status, finish_single, run_batch, single
+    from .batch import (
+        Runner,
+        below_target,
+        exit_status,
+        finish_single,
+        run_batch,
+        single,
+    )
     from .paths import make_folder
 
-    kind = tasks[0].kind
     if not batch:
-        outcome = single(
-            tasks[0],
-            quiet=quiet or kind != "improve",
-            cycles=getattr(tasks[0].options, "cycles", 0),
-        )
-        finish_single(outcome, reports, quiet=quiet, kind=kind)
-        if fail_below is not None and outcome.after.radius_ratio_min < fail_below:
+        outcome = single(tasks[0], verbosity=verbosity)
+        finish_single(outcome, reports, verbosity=verbosity, kind=tasks[0].kind)
+        if below_target([outcome], fail_below):
             sys.exit(Exit.BELOW_TARGET)
         return
     try:
@@ -394,13 +433,11 @@ def _run(
             make_folder(out_dir)
     except OdtError as err:
         bad_input(err)
-    outcomes = run_batch(runner, tasks, reports, quiet=quiet, debug=_debug(ctx))
+    outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
         sys.exit(status)
-    if fail_below is not None and any(
-        o.after.radius_ratio_min < fail_below for o in outcomes
-    ):
+    if below_target(outcomes, fail_below):
         sys.exit(Exit.BELOW_TARGET)
 
 
@@ -411,12 +448,15 @@ def run() -> None:
     ).lower() in ("1", "true", "yes", "on")
     try:
         main(standalone_mode=False)
-    except click.exceptions.Abort:
+    except (Interrupted, click.exceptions.Abort):
         error("interrupted")
         sys.exit(Exit.INTERRUPTED)
     except click.ClickException as err:
         err.show()
         sys.exit(err.exit_code)
+    except CoreMissingError as err:  # a broken install, not the user's input
+        error(str(err))
+        sys.exit(Exit.INTERNAL)
     except OdtError as err:
         error(str(err))
         sys.exit(Exit.BAD_INPUT)
@@ -426,6 +466,9 @@ def run() -> None:
         error("interrupted")
         sys.exit(Exit.INTERRUPTED)
     except BaseException as err:  # anything unexpected is our bug, not the user's
+        if from_interrupt(err):
+            error("interrupted")
+            sys.exit(Exit.INTERRUPTED)
         if debug:
             traceback.print_exc()
         error(

@@ -61,6 +61,23 @@ def bad_input(message: object) -> NoReturn:
     sys.exit(Exit.BAD_INPUT)
 
 
+def from_interrupt(err: BaseException) -> bool:
+    """Whether ``err`` is a Ctrl-C in disguise.
+
+    A SIGINT that arrives inside compiled code can surface as a ``SystemError``
+    ("returned a result with an exception set") whose cause is the
+    ``KeyboardInterrupt``; it must end the run as an interrupt, not a bug.
+    """
+    seen: set[int] = set()
+    current: BaseException | None = err
+    while current is not None and id(current) not in seen:
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return False
+
+
 def emit(text: str) -> None:
     """Write one line of data to stdout and flush it (a pipe sees it at once)."""
     sys.stdout.write(text + "\n")

@@ -93,11 +93,33 @@ def mesh_format(path: str | os.PathLike[str], *, writing: bool = False) -> str:
         known = ", ".join(sorted(FORMATS))
         what = "write" if writing else "read"
         err = MeshWriteError if writing else MeshReadError
+        if _suffix(p) in SURFACE_FORMATS:
+            if writing:
+                raise err(
+                    f"{p}: {p.suffix!r} is a triangle-surface format, not a "
+                    f"tetrahedral mesh format; use one of {known}"
+                )
+            raise err(
+                f"{p}: is a triangle surface ({p.suffix}), not a tetrahedral mesh; "
+                "odt generate tetrahedralises it (odt improve too, before "
+                "improving the tets)"
+            )
         kind = f"{p.suffix!r} files" if p.suffix else "a file without a suffix"
         raise err(
             f"{p}: cannot {what} {kind} as a tetrahedral mesh; use one of {known}"
         )
     return entry[1] if writing else entry[0]
+
+
+def _require_file(p: Path) -> None:
+    """A missing input is "no such file", whatever its suffix says.
+
+    Raises
+    ------
+    MeshReadError
+    """
+    if not os.path.lexists(p):
+        raise MeshReadError(f"{p}: no such file; check the path")
 
 
 @contextlib.contextmanager
@@ -229,6 +251,7 @@ def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
         The file parses but is not a valid mesh (see ``TetMesh.from_arrays``).
     """
     p = Path(path)
+    _require_file(p)
     raw = _read_raw(p, mesh_format(p))
     try:
         return _from_meshio(raw)
@@ -620,6 +643,7 @@ def read_surface(
         Unreadable file or no triangles.
     """
     p = Path(path)
+    _require_file(p)
     fmt = SURFACE_FORMATS.get(_suffix(p))
     if fmt is None:
         known = ", ".join(sorted(SURFACE_FORMATS))

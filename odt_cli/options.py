@@ -150,14 +150,63 @@ def plot(help: str) -> Decorator:
         "plot_path",
         type=click.Path(path_type=Path, dir_okay=False),
         default=None,
-        metavar="FILE.png",
+        metavar="FILE",
         help=help,
         **NO_ENV,
     )
 
 
-def quiet(help: str) -> Decorator:
-    return click.option("--quiet", "-q", is_flag=True, help=help, **env("QUIET"))
+def verbosity(quiet_help: str) -> Decorator:
+    """``-v/--verbose`` and ``-q/--quiet`` (see :func:`level`)."""
+    return apply(
+        click.option(
+            "--verbose",
+            "-v",
+            is_flag=True,
+            help="Say more: each cycle's counts and each input's time per stage.",
+            **env("VERBOSE"),
+        ),
+        click.option("--quiet", "-q", is_flag=True, help=quiet_help, **env("QUIET")),
+    )
+
+
+def level(ctx: click.Context, verbose: bool, quiet: bool) -> int:
+    """The display's verbosity (``progress.QUIET``, ``NORMAL`` or ``VERBOSE``).
+
+    When both are on, the one typed on the command line wins over the one from
+    the environment (``ODT_QUIET``, ``ODT_VERBOSE``).
+
+    Raises
+    ------
+    UsageError
+        Both were typed.
+    """
+    from .errors import UsageError
+    from .progress import NORMAL, QUIET, VERBOSE
+
+    if verbose and quiet:
+        typed = [
+            name
+            for name in ("verbose", "quiet")
+            if ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+        ]
+        if len(typed) != 1:
+            raise UsageError("--verbose and --quiet contradict each other; give one")
+        verbose, quiet = typed == ["verbose"], typed == ["quiet"]
+    return VERBOSE if verbose else QUIET if quiet else NORMAL
+
+
+def threads() -> Decorator:
+    return click.option(
+        "--threads",
+        type=click.IntRange(1),
+        default=None,
+        metavar="N",
+        help="Threads of the compiled kernels and of fTetWild [default: the cores "
+        "this process may use; in a --jobs J batch, that divided by J for each "
+        "input].",
+        **env("THREADS"),
+    )
 
 
 def improve_settings() -> Decorator:

@@ -1,12 +1,15 @@
 """Reports: quality summaries as JSON dicts and as rich tables.
 
-The JSON shape is the stable interface batch users parse: keys may be added in a
-later ``schema`` but none removed or renamed.
+The JSON shape is the stable interface batch users parse; :mod:`odt_cli.schema`
+describes it.  Tables fit the console's width (80 columns when it is not a
+terminal): columns are dropped and file names shortened in the middle, never
+wrapped.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,7 +26,10 @@ from .engine.quality import (
 if TYPE_CHECKING:
     from rich.console import Console
 
-SCHEMA = 2  # 2: improve reports gained boundary_shift
+from .schema import SCHEMA
+
+# Histogram edges in the JSON report: rounded, so 0.3 reads as 0.3.
+EDGE_DIGITS = 10
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,7 +67,9 @@ def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, An
             "embedded_faces": summary.embedded_faces,
             "free_vertices": summary.free_vertices,
             "histogram": {
-                "radius_ratio_edges": [float(e) for e in HISTOGRAM_EDGES],
+                "radius_ratio_edges": [
+                    round(float(e), EDGE_DIGITS) for e in HISTOGRAM_EDGES
+                ],
                 "counts": list(summary.histogram),
             },
         }
@@ -73,28 +81,100 @@ def render_stats(
     rows: Sequence[tuple[str, QualitySummary]], console: Console, *, histogram: bool
 ) -> None:
     """Print one table row per mesh and, if asked, each one's rho histogram."""
-    from rich.table import Table
-
     thr = rows[0][1].threshold if rows else 0.01
-    table = Table(title="Mesh quality (radius ratio = 3 r_in / R_circ)")
-    table.add_column("file", overflow="fold")
-    for col in ("points", "tets", "inverted", "min", "mean", f"< {thr:g}", "dihedral"):
-        table.add_column(col, justify="right")
-    for name, s in rows:
-        table.add_row(
-            _esc(Path(name).name),
-            f"{s.points:,}",
-            f"{s.tets:,}",
-            f"{s.inverted:,}",
-            f"{s.radius_ratio_min:.3g}",
-            f"{s.radius_ratio_mean:.3f}",
-            f"{s.below:,}",
-            f"{s.dihedral_min_deg:.1f}-{s.dihedral_max_deg:.1f}",
+    summaries = [s for _, s in rows]
+    any_inverted = any(s.inverted for s in summaries)
+    columns = [
+        _Column("points", [f"{s.points:,}" for s in summaries], drop=3),
+        _Column("tets", [f"{s.tets:,}" for s in summaries]),
+        _Column(
+            "inverted",
+            [f"{s.inverted:,}" for s in summaries],
+            drop=0 if any_inverted else 2,
+        ),
+        _Column("min", [f"{s.radius_ratio_min:.3g}" for s in summaries]),
+        _Column("mean", [f"{s.radius_ratio_mean:.3f}" for s in summaries]),
+        _Column(f"< {thr:g}", [f"{s.below:,}" for s in summaries]),
+        _Column(
+            "dihedral",
+            [f"{s.dihedral_min_deg:.1f}-{s.dihedral_max_deg:.1f}" for s in summaries],
+            drop=1,
+        ),
+    ]
+    console.print(
+        _fitted_table(
+            "Mesh quality (radius ratio = 3 r_in / R_circ)",
+            "file",
+            [Path(name).name for name, _ in rows],
+            columns,
+            console.width,
         )
-    console.print(table)
+    )
     if histogram:
         for name, s in rows:
             render_histogram(name, s, console)
+
+
+@dataclass(frozen=True)
+class _Column:
+    """A right-aligned table column; ``drop`` > 0: may be dropped to fit (the
+    highest first)."""
+
+    header: str
+    cells: list[Any]  # str, or rich Text for styled cells
+    drop: int = 0
+
+    @property
+    def width(self) -> int:
+        return max([len(self.header), *(len(str(c)) for c in self.cells)])
+
+
+# File names are shortened to no fewer characters than this (or their own
+# length) before columns are dropped.
+NAME_MIN = 24
+
+
+def _fitted_table(
+    title: str,
+    name_header: str,
+    names: Sequence[str],
+    columns: Sequence[_Column],
+    width: int,
+) -> Any:
+    """A table of ``names`` and ``columns`` at most ``width`` characters wide.
+
+    Droppable columns go first, then names are shortened in the middle; no cell
+    ever wraps.
+    """
+    from rich.table import Table
+
+    cols = list(columns)
+    need = max([len(name_header), *(len(n) for n in names)])
+
+    def room(cs: Sequence[_Column]) -> int:  # for names: borders and padding off
+        return width - sum(c.width for c in cs) - 3 * (len(cs) + 1) - 1
+
+    while room(cols) < min(need, NAME_MIN) and any(c.drop for c in cols):
+        cols.remove(max(cols, key=lambda c: c.drop))
+    name_width = max(len(name_header), min(need, room(cols)))
+    table = Table(title=title)
+    table.add_column(name_header, no_wrap=True, overflow="ellipsis")
+    for c in cols:
+        table.add_column(c.header, justify="right", no_wrap=True, overflow="ellipsis")
+    for i, name in enumerate(names):
+        table.add_row(_esc(shorten(name, name_width)), *(c.cells[i] for c in cols))
+    return table
+
+
+def shorten(name: str, width: int) -> str:
+    """``name`` in at most ``width`` characters, cut in the middle: its start and
+    its end (the suffix, and the number that tells files apart) stay."""
+    if len(name) <= width:
+        return name
+    if width <= 3:
+        return name[:width]
+    tail = (width - 3 + 1) // 2
+    return name[: width - 3 - tail] + "..." + name[len(name) - tail :]
 
 
 def render_histogram(name: str, s: QualitySummary, console: Console) -> None:
@@ -118,30 +198,32 @@ def render_improve(
     *,
     extra: Mapping[str, str] | None = None,
 ) -> None:
-    """Print the paper's Table 1 for one run: initial mesh vs after N cycles."""
-    from rich.table import Table
+    """Print the paper's Table 1 for one run: initial mesh vs after N cycles.
 
-    table = Table(title="Quality (radius ratio), as in the paper's Table 1")
-    table.add_column("mesh")
-    table.add_column("min rho", justify="right")
-    table.add_column("mean rho", justify="right")
-    table.add_column(f"tets < {before.threshold:g}", justify="right")
-    table.add_column("min dihedral", justify="right")
-    table.add_column("max dihedral", justify="right")
-    table.add_column("tets", justify="right")
-    for label, s in (("initial", before), (f"after {cycles} cycles", after)):
-        table.add_row(
-            label,
-            f"{s.radius_ratio_min:.4g}",
-            f"{s.radius_ratio_mean:.4f}",
-            f"{s.below:,}",
-            f"{s.dihedral_min_deg:.2f}",
-            f"{s.dihedral_max_deg:.2f}",
-            f"{s.tets:,}",
+    The closing lines (``extra``) name the same ``--threshold`` as the table.
+    """
+    both = (before, after)
+    columns = [
+        _Column("tets", [f"{s.tets:,}" for s in both], drop=1),
+        _Column("min rho", [f"{s.radius_ratio_min:.4g}" for s in both]),
+        _Column("mean rho", [f"{s.radius_ratio_mean:.4f}" for s in both]),
+        _Column(f"< {before.threshold:g}", [f"{s.below:,}" for s in both]),
+        _Column(
+            "dihedral (deg)",
+            [f"{s.dihedral_min_deg:.2f}-{s.dihedral_max_deg:.2f}" for s in both],
+        ),
+    ]
+    console.print(
+        _fitted_table(
+            "Quality (radius ratio), as in the paper's Table 1",
+            "mesh",
+            ["initial", f"after {cycles} cycles"],
+            columns,
+            console.width,
         )
-    console.print(table)
+    )
     for key, value in (extra or {}).items():
-        console.print(f"{key}: {_esc(value)}", highlight=False)
+        console.print(f"{key}: {_esc(value)}", highlight=False, soft_wrap=True)
 
 
 def _esc(text: str) -> str:
@@ -150,19 +232,58 @@ def _esc(text: str) -> str:
     return escape(text)
 
 
-def improve_dict(result: Any, input_file: str, output_file: str) -> dict[str, Any]:
-    """Return the ``odt improve --json`` object of one run."""
-    return {
+def stats_line(summary: QualitySummary, file: str) -> dict[str, Any]:
+    """Return the ``odt stats --json`` line of one mesh (see :mod:`schema`)."""
+    return {"schema": SCHEMA, "command": "stats", **_stats_object(summary, file)}
+
+
+def _stats_object(summary: QualitySummary, file: str) -> dict[str, Any]:
+    """A stats object: :func:`stats_dict` without ``schema``."""
+    out = stats_dict(summary, file)
+    del out["schema"]
+    return out
+
+
+def error_dict(
+    command: str, file: str, output_file: str | None, error: str
+) -> dict[str, Any]:
+    """Return the ``--json`` line of an input that failed."""
+    line: dict[str, Any] = {"schema": SCHEMA, "command": command, "file": file}
+    if command != "stats":
+        line["output_file"] = output_file
+    line["error"] = error
+    return line
+
+
+def improve_dict(
+    result: Any,
+    input_file: str,
+    output_file: str,
+    *,
+    surface: Mapping[str, Any] | None = None,
+    stages: Mapping[str, float] | None = None,
+    threads: int = 0,
+) -> dict[str, Any]:
+    """Return the ``odt improve --json`` object of one run (see :mod:`schema`)."""
+    out: dict[str, Any] = {
         "schema": SCHEMA,
-        "input": stats_dict(result.before, input_file),
-        "output": stats_dict(result.after, output_file),
+        "command": "improve",
+        "file": input_file,
+        "output_file": output_file,
+        "input": _stats_object(result.before, input_file),
+        "output": _stats_object(result.after, output_file),
         "seconds": result.seconds,
+        "stages": dict(stages or {}),
+        "threads": threads,
         "stop_reason": result.stop_reason,
         "rolled_back": list(result.rolled_back),
         "bad": result.bad.as_dict() if result.bad is not None else None,
         "boundary_shift": result.boundary_shift,
         "cycles": [record.as_dict() for record in result.history],
     }
+    if surface is not None:
+        out["surface"] = dict(surface)
+    return out
 
 
 # ------------------------------------------------------------------ pipelines
@@ -233,15 +354,50 @@ def add_histograms(
     return {k: [a + b for a, b in zip(total[k], more[k], strict=True)] for k in total}
 
 
+# --plot formats, by suffix: what matplotlib writes without LaTeX or plugins.
+PLOT_FORMATS = ("png", "jpg", "jpeg", "pdf", "svg", "eps", "ps", "tif", "tiff", "webp")
+
+
+def plot_format(path: Path) -> str:
+    """The image format ``--plot path`` asks for, by its suffix.
+
+    Raises
+    ------
+    UsageError
+        matplotlib is missing, or cannot write that suffix.
+    """
+    from .errors import UsageError
+
+    try:
+        import matplotlib  # noqa: F401, TID251 - the package itself first
+        from matplotlib.backend_bases import FigureCanvasBase  # noqa: TID251
+    except ImportError:
+        raise UsageError(
+            "--plot needs matplotlib, which is not installed; install it with "
+            "pip install matplotlib (or pip install '.[plot]' in odt's source folder)"
+        ) from None
+    known = [f for f in PLOT_FORMATS if f in FigureCanvasBase.get_supported_filetypes()]
+    suffix = path.suffix.lower().lstrip(".")
+    if suffix not in known:
+        what = f"'.{suffix}' files" if suffix else "a file without a suffix"
+        raise UsageError(
+            f"--plot {path}: cannot draw {what}; use one of {', '.join(known)}"
+        )
+    return suffix
+
+
 def histogram_png(
     before: Mapping[str, Sequence[int]],
     after: Mapping[str, Sequence[int]] | None,
     title: str,
+    *,
+    file_format: str = "png",
 ) -> bytes:
-    """Draw the rho and dihedral histograms, before and after, as PNG bytes.
+    """Draw the rho and dihedral histograms, before and after, as image bytes.
 
+    ``file_format`` is one of :data:`PLOT_FORMATS` (see :func:`plot_format`).
     Uses matplotlib's Agg backend (no display needed); import errors propagate
-    so the caller can point to ``pip install "odt[plot]"``.
+    so the caller can point to ``pip install matplotlib``.
     """
     import io
 
@@ -278,7 +434,9 @@ def histogram_png(
     ax_rho.legend(loc="upper left")
     fig.suptitle(title)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    # PNG: no "Software" entry, so the bytes do not depend on matplotlib's version
+    metadata = {"Software": None} if file_format == "png" else None
+    fig.savefig(buf, format=file_format, dpi=100, metadata=metadata)
     return buf.getvalue()
 
 
@@ -335,8 +493,13 @@ def csv_text(fields: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> str:
     writer = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: _csv_value(row.get(k, "")) for k in fields})
+        writer.writerow(csv_row_values(fields, row))
     return buf.getvalue()
+
+
+def csv_row_values(fields: Sequence[str], row: Mapping[str, Any]) -> dict[str, Any]:
+    """``row`` restricted to ``fields`` as CSV cells (floats in full, or empty)."""
+    return {k: _csv_value(row.get(k, "")) for k in fields}
 
 
 def _csv_value(value: Any) -> Any:
@@ -349,16 +512,23 @@ def generate_dict(
     input_file: str,
     output_file: str,
     *,
-    edge_length: float,
-    seconds: float,
+    stages: Mapping[str, float] | None = None,
+    threads: int = 0,
 ) -> dict[str, Any]:
-    """Return the ``odt generate --json`` object of one surface."""
+    """Return the ``odt generate --json`` object of one surface (see :mod:`schema`).
+
+    ``surface`` holds the counts of :meth:`SurfaceSummary.as_dict` plus
+    ``edge_length`` and ``seconds``, as in ``odt improve``'s ``surface``.
+    """
     return {
         "schema": SCHEMA,
-        "surface": {"file": input_file, **surface},
-        "output": stats_dict(summary, output_file),
-        "edge_length": edge_length,
-        "seconds": seconds,
+        "command": "generate",
+        "file": input_file,
+        "output_file": output_file,
+        "surface": dict(surface),
+        "output": _stats_object(summary, output_file),
+        "stages": dict(stages or {}),
+        "threads": threads,
     }
 
 
@@ -369,27 +539,29 @@ def render_batch(rows: Sequence[Mapping[str, Any]], console: Console) -> None:
     ``min_out``, ``mean_in``, ``mean_out`` and ``seconds`` (strings; ``*_in``
     absent when there is no "before").
     """
-    from rich.table import Table
+    from rich.text import Text
 
     failed = sum(1 for row in rows if row.get("error"))
     title = f"{len(rows)} inputs, {len(rows) - failed} written"
     if failed:
         title += f", {failed} failed (errors above)"
-    table = Table(title=title)
-    table.add_column("file", overflow="fold")
-    for col in ("tets", "min rho", "mean rho", "seconds"):
-        table.add_column(col, justify="right", no_wrap=True)
-    table.add_column("status", no_wrap=True)
-    for row in rows:
-        cells = []
-        for key in ("min", "mean"):
-            out = row.get(f"{key}_out", "")
-            cells.append(f"{row[key + '_in']} -> {out}" if f"{key}_in" in row else out)
-        table.add_row(
-            _esc(Path(row["file"]).name),
-            row.get("tets", ""),
-            *cells,
-            row.get("seconds", ""),
-            "[red]failed[/red]" if row.get("error") else "[green]ok[/green]",
-        )
-    console.print(table)
+
+    def change(row: Mapping[str, Any], key: str) -> str:
+        out = row.get(f"{key}_out", "")
+        return f"{row[key + '_in']}->{out}" if f"{key}_in" in row else out
+
+    columns = [
+        _Column("tets", [row.get("tets", "") for row in rows], drop=2),
+        _Column("min rho", [change(row, "min") for row in rows]),
+        _Column("mean rho", [change(row, "mean") for row in rows]),
+        _Column("seconds", [row.get("seconds", "") for row in rows], drop=3),
+        _Column(
+            "status",
+            [
+                Text("failed", style="red") if row.get("error") else Text("ok", "green")
+                for row in rows
+            ],
+        ),
+    ]
+    names = [Path(row["file"]).name for row in rows]
+    console.print(_fitted_table(title, "file", names, columns, console.width))

@@ -3,20 +3,29 @@
 A :class:`Task` carries everything a worker process needs (it is picklable);
 :func:`run_task` runs it and never raises for a bad input or a bug: it returns an
 :class:`Outcome` with the report or the error, so one bad file fails alone while
-the others of a batch are written.
+the others of a batch are written.  While it works it reports each stage and
+cycle as :class:`~odt_cli.progress.Event` objects to a ``sink`` (the display, or
+a queue to it from a worker process), and times each stage for the report's
+``stages``.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .console import one_line
-from .errors import OdtError
+from .console import from_interrupt, one_line
+from .errors import CoreMissingError, OdtError
+from .progress import Event
+from .schema import STAGES
+
+Sink = Callable[[Event], None]
 
 
 @dataclass(frozen=True)
@@ -30,7 +39,7 @@ class Task:
     threshold: float = 0.01
     edge_length: float | None = None
     envelope: float = 1e-3
-    threads: int = 0
+    threads: int = 0  # the kernels' and fTetWild's threads; 0: the default
     overwrite: bool = False
     histograms: bool = False
     # how to name src and dst in reports, when they were made absolute for
@@ -61,6 +70,7 @@ class Task:
 class Outcome:
     """What a task returns: its report, or its error."""
 
+    kind: str
     src: str
     dst: str | None
     report: dict[str, Any] | None = None
@@ -72,30 +82,129 @@ class Outcome:
     cycles: int = 0
     notes: dict[str, str] = field(default_factory=dict)
     hist: dict[str, Any] | None = None
+    seconds: float = 0.0  # the whole task, read to write
 
     @property
     def ok(self) -> bool:
         return self.error is None
 
     def json_line(self) -> dict[str, Any]:
-        """The object ``--json`` writes for this input in a batch."""
+        """The ``--json`` object of this input (see :mod:`odt_cli.schema`)."""
+        from .report import error_dict
+
         if self.error is not None:
-            line: dict[str, Any] = {"schema": 1, "file": self.src}
-            if self.dst is not None:
-                line["output"] = self.dst
-            line["error"] = self.error
-            return line
+            return error_dict(self.kind, self.src, self.dst, self.error)
         assert self.report is not None
-        return {"file": self.src, **self.report}
+        return self.report
 
 
-def run_task(task: Task) -> Outcome:
-    """Run one task; errors become part of the outcome, never exceptions."""
+class Tracker:
+    """Times the stages of one task and reports them (and its cycles) to a sink.
+
+    ``stages`` maps each group (``read``, ``cycles``, ``quality_phase``, ...) to
+    its seconds; the engine's final-phase steps count as ``quality_phase``.
+    """
+
+    def __init__(self, sink: Sink | None, groups: tuple[str, ...] = ()) -> None:
+        self.sink = sink
+        self.start = time.perf_counter()
+        self.stages: dict[str, float] = dict.fromkeys(groups, 0.0)
+        self.group = ""
+        self.since = 0.0
+        self.total_cycles = 0
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def stage(self, name: str, group: str = "", **info: Any) -> None:
+        """Stage ``name`` starts (it counts under ``group``, by default itself)."""
+        now = self._close()
+        self.group = group or name
+        self.stages.setdefault(self.group, 0.0)
+        self._send(Event("stage", name, now, self.group, info))
+
+    def engine_stage(self, name: str, seconds: float) -> None:
+        """``improve(on_stage=...)``: "cycles", the final phase's steps, "checks"."""
+        group = name if name in ("cycles", "checks") else "quality_phase"
+        self.stage(name, group)
+
+    def cycle(self, record: Any) -> None:
+        """``improve(on_cycle=...)``: one cycle's figures."""
+        info = {
+            k: getattr(record, k)
+            for k in (
+                "cycle", "moved", "illegal", "fallback", "kept", "guarded", "flips",
+                "quality_flips", "optimized", "seconds", "rho_min", "rho_mean",
+                "below", "threshold",
+            )
+        }  # fmt: skip
+        info["total"] = self.total_cycles
+        self._send(Event("cycle", "cycle", self.elapsed(), "cycles", info))
+
+    def done(self) -> dict[str, float]:
+        """Close the last stage; return (and report) the seconds per group."""
+        now = self._close()
+        self.group = ""
+        stages = {k: round(v, 6) for k, v in self.stages.items()}
+        self._send(Event("done", "", now, "", {"stages": stages}))
+        return stages
+
+    def _close(self) -> float:
+        now = self.elapsed()
+        if self.group:
+            self.stages[self.group] += now - self.since
+        self.since = now
+        return now
+
+    def _send(self, event: Event) -> None:
+        if self.sink is not None:
+            self.sink(event)
+
+
+def _threads() -> int:
+    from .engine import core
+
+    return core.threads()
+
+
+def perform(task: Task, sink: Sink | None = None) -> Outcome:
+    """Run one task with its thread budget; errors propagate (see :func:`run_task`)."""
+    from .engine import core
+
+    if task.threads <= 0:
+        return TASKS[task.kind](task, sink)
+    core.set_threads(task.threads)
+    if "numba" not in sys.modules:  # read when numba loads (while it stays)
+        os.environ["NUMBA_NUM_THREADS"] = str(task.threads)
     try:
-        return TASKS[task.kind](task, None)
+        return TASKS[task.kind](task, sink)
+    finally:
+        core.set_threads(None)
+
+
+def run_task(task: Task, sink: Sink | None = None) -> Outcome:
+    """Run one task; errors become part of the outcome, never exceptions.
+
+    ``KeyboardInterrupt`` (and other ``BaseException``) propagates: an
+    interrupted batch stops.
+    """
+    try:
+        return perform(task, sink)
+    except CoreMissingError as err:  # the install is broken: exit 1, one line
+        return Outcome(
+            task.kind,
+            task.src_label,
+            task.dst_label,
+            error=one_line(err),
+            internal=True,
+        )
     except OdtError as err:
-        return Outcome(task.src_label, task.dst_label, error=relabel(task, err))
+        return Outcome(
+            task.kind, task.src_label, task.dst_label, error=relabel(task, err)
+        )
     except Exception as err:  # a bug: report it for this input, go on with the rest
+        if from_interrupt(err):
+            raise KeyboardInterrupt from None
         return internal_outcome(task, err, traceback.format_exc())
 
 
@@ -112,6 +221,7 @@ def relabel(task: Task, err: BaseException) -> str:
 def internal_outcome(task: Task, err: BaseException, trace: str = "") -> Outcome:
     """The outcome of a task that hit a bug (or whose worker died)."""
     return Outcome(
+        task.kind,
         task.src_label,
         task.dst_label,
         error=one_line(
@@ -124,32 +234,52 @@ def internal_outcome(task: Task, err: BaseException, trace: str = "") -> Outcome
     )
 
 
-def _read_input(task: Task) -> tuple[Any, dict[str, Any] | None]:
-    """Read a tet mesh, or tetrahedralise a surface (by its suffix)."""
+def _read_input(task: Task, track: Tracker) -> tuple[Any, dict[str, Any] | None]:
+    """Read a tet mesh, or read a surface and tetrahedralise it (by its suffix)."""
     from .errors import InvalidMeshError
     from .io import SURFACE_FORMATS, read_mesh, read_surface
 
+    track.stage("read")
     if task.src.suffix.lower() not in SURFACE_FORMATS:
         return read_mesh(task.src), None
-    from .tetwild import generate
+    import numpy as np
+
+    from .engine.mesh import TetMesh
+    from .tetwild import (
+        DEFAULT_EDGE_FACTOR,
+        prepare_surface,
+        tetrahedralize_surface,
+    )
 
     points, faces = read_surface(task.src)
+    t0 = time.perf_counter()
     try:
-        result = generate(
-            points,
-            faces,
+        # checked (closed, manifold) before fTetWild starts, so that a bad
+        # surface is one error line; the check counts as reading
+        surface = prepare_surface(points, faces)
+        diag = float(np.linalg.norm(np.ptp(surface.points, axis=0)))
+        edge = task.edge_length or DEFAULT_EDGE_FACTOR * diag
+        track.stage(
+            "tetrahedralise",
+            announce=f"tetrahedralising {len(surface.faces):,} triangles with "
+            f"fTetWild (edge length {edge:.4g}); this may take a while, minutes "
+            "for a large or finely detailed surface",
+        )
+        pts, tets = tetrahedralize_surface(
+            surface,
             edge_length=task.edge_length,
             envelope=task.envelope,
             threads=task.threads,
         )
+        mesh = TetMesh.from_arrays(pts, tets)
     except InvalidMeshError as err:
         raise InvalidMeshError(f"{task.src_label}: {err}") from None
-    surface = {
-        **result.surface.as_dict(),
-        "edge_length": result.edge_length,
-        "seconds": result.seconds,
+    info = {
+        **surface.as_dict(),
+        "edge_length": float(edge),
+        "seconds": time.perf_counter() - t0,
     }
-    return result.mesh, surface
+    return mesh, info
 
 
 def surface_note(surface: dict[str, Any]) -> str:
@@ -171,21 +301,29 @@ def surface_note(surface: dict[str, Any]) -> str:
     )
 
 
-def _stats_file(task: Task, on_cycle: Any = None) -> Outcome:
+def _stats_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.quality import summarize
     from .io import read_mesh
-    from .report import stats_dict
+    from .report import stats_line
 
-    summary = summarize(read_mesh(task.src), threshold=task.threshold)
+    track = Tracker(sink)
+    track.stage("read")
+    mesh = read_mesh(task.src)
+    track.stage("measure")
+    summary = summarize(mesh, threshold=task.threshold)
+    track.done()
     return Outcome(
+        task.kind,
         task.src_label,
         None,
-        report=stats_dict(summary, task.src_label),
+        report=stats_line(summary, task.src_label),
         after=summary,
+        seconds=track.elapsed(),
     )
 
 
-def _improve_file(task: Task, on_cycle: Any = None) -> Outcome:
+def _improve_file(task: Task, sink: Sink | None) -> Outcome:
+    from .engine.improve import bad_tets
     from .engine.improve import improve as run_improve
     from .engine.quality import cell_quality_arrays
     from .errors import UsageError
@@ -200,22 +338,39 @@ def _improve_file(task: Task, on_cycle: Any = None) -> Outcome:
         raise UsageError(
             f"{task.dst}: is the input file; pass --overwrite to replace it"
         )
-    mesh, surface = _read_input(task)
-    result = run_improve(mesh, task.options, on_cycle=on_cycle)
+    track = Tracker(sink, STAGES["improve"])
+    mesh, surface = _read_input(task, track)
+    track.stage("setup")
+    track.total_cycles = task.options.cycles
+    result = run_improve(
+        mesh, task.options, on_cycle=track.cycle, on_stage=track.engine_stage
+    )
+    # the closing line counts the tets below the same --threshold as the table
+    fixed = ~mesh.free_vertex_mask
+    result = replace(result, bad=bad_tets(result.mesh, fixed, task.threshold))
     out = result.mesh
+    track.stage("write")
     write_mesh(out, task.dst, extra_cell_data=cell_quality_arrays(out.points, out.tets))
-    report = improve_dict(result, task.src_label, str(task.dst_label))
-    notes = run_notes(result)
-    if surface is not None:
-        report["surface"] = surface
-        notes = {"surface": surface_note(surface), **notes}
     hist = None
     if task.histograms:
         hist = {
             "before": quality_histograms(mesh.points[mesh.tets]),
             "after": quality_histograms(out.points[out.tets]),
         }
+    stages = track.done()
+    report = improve_dict(
+        result,
+        task.src_label,
+        str(task.dst_label),
+        surface=surface,
+        stages=stages,
+        threads=_threads(),
+    )
+    notes = run_notes(result)
+    if surface is not None:
+        notes = {"surface": surface_note(surface), **notes}
     return Outcome(
+        task.kind,
         task.src_label,
         task.dst_label,
         report=report,
@@ -224,10 +379,11 @@ def _improve_file(task: Task, on_cycle: Any = None) -> Outcome:
         cycles=len(result.history),
         notes=notes,
         hist=hist,
+        seconds=track.elapsed(),
     )
 
 
-def _generate_file(task: Task, on_cycle: Any = None) -> Outcome:
+def _generate_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.quality import summarize
     from .errors import UsageError
     from .io import SURFACE_FORMATS, check_output, write_mesh
@@ -241,33 +397,38 @@ def _generate_file(task: Task, on_cycle: Any = None) -> Outcome:
             f"{task.src}: odt generate needs a triangle surface ({known}); "
             "for a tet mesh use odt improve"
         )
-    mesh, surface = _read_input(task)
+    track = Tracker(sink, STAGES["generate"])
+    mesh, surface = _read_input(task, track)
     assert surface is not None
-    write_mesh(mesh, task.dst)
+    track.stage("measure")
     summary = summarize(mesh, threshold=task.threshold)
-    counts = {k: v for k, v in surface.items() if k not in ("edge_length", "seconds")}
-    report = generate_dict(
-        counts,
-        summary,
-        task.src_label,
-        str(task.dst_label),
-        edge_length=surface["edge_length"],
-        seconds=surface["seconds"],
-    )
     hist = None
     if task.histograms:
         hist = {"before": quality_histograms(mesh.points[mesh.tets])}
+    track.stage("write")
+    write_mesh(mesh, task.dst)
+    stages = track.done()
+    report = generate_dict(
+        surface,
+        summary,
+        task.src_label,
+        str(task.dst_label),
+        stages=stages,
+        threads=_threads(),
+    )
     return Outcome(
+        task.kind,
         task.src_label,
         task.dst_label,
         report=report,
         after=summary,
         notes={"surface": surface_note(surface)},
         hist=hist,
+        seconds=track.elapsed(),
     )
 
 
-TASKS: dict[str, Callable[[Task, Any], Outcome]] = {
+TASKS: dict[str, Callable[[Task, Sink | None], Outcome]] = {
     "stats": _stats_file,
     "improve": _improve_file,
     "generate": _generate_file,
@@ -280,9 +441,9 @@ def run_notes(result: Any) -> dict[str, str]:
     if result.bad is not None and result.bad.count:
         b = result.bad
         notes[f"tets below {b.threshold:g}"] = (
-            f"{b.count}, of which {b.locked} locked (all four vertices on the "
-            f"boundary, an interface or an embedded surface; {b.locked_two_faces} "
-            f"with two constrained faces) and {b.face_bound} on a constrained "
+            f"{b.count:,}, of which {b.locked:,} locked (all four vertices on the "
+            f"boundary, an interface or an embedded surface; {b.locked_two_faces:,} "
+            f"with two constrained faces) and {b.face_bound:,} on a constrained "
             f"face so poor that no apex over it reaches {b.threshold:g}"
         )
     if result.rolled_back:

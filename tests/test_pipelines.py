@@ -181,7 +181,10 @@ def test_generate_json_and_bad_surfaces(ring_stl, tmp_path):
     assert report["surface"]["triangles"] == 64
     assert report["surface"]["welded"] == 0  # the reader welds STL's exact copies
     assert report["output"]["inverted"] == 0 and report["output"]["file"] == str(out)
-    assert report["edge_length"] == pytest.approx(0.5)
+    # where odt improve puts them: under "surface"
+    assert report["surface"]["edge_length"] == pytest.approx(0.5)
+    assert report["surface"]["seconds"] > 0
+    assert "edge_length" not in report and "seconds" not in report
 
     points, faces = voxel_surface(RING)
     cases = {
@@ -434,7 +437,9 @@ def test_plot_without_matplotlib_is_a_usage_error(tmp_path, batch_inputs, monkey
     )
     assert result.exit_code == 2
     lines = [x for x in result.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and "odt[plot]" in lines[0]
+    # commands that work from odt's source folder, where odt was installed from
+    assert len(lines) == 1 and "pip install matplotlib" in lines[0]
+    assert "pip install '.[plot]'" in lines[0]
     assert not out.exists()
 
 
@@ -486,7 +491,7 @@ def test_api_meshio_in_meshio_out():
     assert set(better.cell_data) >= {"radius_ratio", "min_dihedral"}
     before, after = odt_cli.stats(mesh), odt_cli.stats(better)
     assert after["radius_ratio"]["min"] >= before["radius_ratio"]["min"]
-    assert before["schema"] == 2 and before["tets"] == len(tets)
+    assert before["schema"] == 3 and before["tets"] == len(tets)
     with pytest.raises(TypeError):
         odt_cli.improve(mesh, odt_cli.ImproveOptions(), cycles=1)
 

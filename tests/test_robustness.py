@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -53,8 +54,19 @@ def listing(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir())
 
 
+# the plain progress lines a run prints before it fails (stderr is not a TTY)
+PROGRESS_LINE = re.compile(
+    r"^.+: (read|tetrahedralise|setup|cycles|checks|measure|write|cycle \d+/\d+"
+    r"|quality phase: [a-z0-9 ]+) \(\d+\.\d\d s\)"
+)
+
+
 def assert_one_error_line(stderr: str, fragment: str = "") -> str:
-    lines = [x for x in stderr.splitlines() if x.strip()]
+    """One ``Error:`` line, no traceback; progress lines of stages that finished
+    before the failure may precede it."""
+    lines = [
+        x for x in stderr.splitlines() if x.strip() and not PROGRESS_LINE.match(x)
+    ]
     assert len(lines) == 1, stderr
     assert lines[0].startswith("Error: "), stderr
     assert "Traceback" not in stderr

@@ -360,6 +360,7 @@ def improve(
     options: ImproveOptions | None = None,
     *,
     on_cycle: Callable[[CycleRecord], None] | None = None,
+    on_stage: Callable[[str, float], None] | None = None,
 ) -> ImproveResult:
     """Improve ``mesh`` by alternating ODT smoothing and re-triangulation.
 
@@ -369,6 +370,13 @@ def improve(
     options : ImproveOptions, optional
     on_cycle : callable, optional
         Called with each cycle's :class:`CycleRecord`.
+    on_stage : callable, optional
+        Called as ``on_stage(name, seconds)`` when a stage starts, with the
+        seconds since ``improve`` started: ``"cycles"``, then the steps of the
+        final phase (``"quality flips"``, ``"dihedral repair"``, ``"dihedral
+        finish"``, ``"polish round k"``, ``"final dihedral repair"``, ``"final
+        dihedral finish"``, ``"last resort"``), then ``"checks"`` (the final
+        invariant check and measures).
 
     Returns
     -------
@@ -380,6 +388,11 @@ def improve(
     """
     opts = options or ImproveOptions()
     start = time.perf_counter()
+
+    def enter(name: str) -> None:
+        if on_stage is not None:
+            on_stage(name, time.perf_counter() - start)
+
     rng = np.random.default_rng(opts.seed)
     before = summarize(mesh, threshold=opts.threshold)
     order = _WorkOrder.of(mesh)
@@ -408,6 +421,7 @@ def improve(
     prev_mean = before.radius_ratio_mean
     guard = GUARD_FLIPS if opts.quality_phase and opts.delaunay_guard else GUARD_NONE
     smooth_guard = opts.smooth_guard if opts.quality_phase else None
+    enter("cycles")
     for cycle in range(1, opts.cycles + 1):
         t0 = time.perf_counter()
         smooth, n_flips, q_flips, optimized = _cycle(
@@ -475,9 +489,10 @@ def improve(
         # the final phase starts from the best cycle: on boundary-dominated meshes
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         _restore(state, best)
-        _polish(state, q_movable, opts, in_min)
+        _polish(state, q_movable, opts, in_min, enter=enter)
         if not _final_ok(state, n_locked, n_flat, in_min):
             _restore(state, best)
+    enter("checks")
     final = order.mesh(mesh, state)
     rho_ids = METRIC_IDS["radius_ratio"]
     if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
@@ -676,7 +691,12 @@ LAST_RESORT_RHO = DIHEDRAL_RHO_FLOOR + 0.002
 
 
 def _polish(
-    state: _State, movable: BoolArray, opts: ImproveOptions, in_min: float
+    state: _State,
+    movable: BoolArray,
+    opts: ImproveOptions,
+    in_min: float,
+    *,
+    enter: Callable[[str], None] = lambda name: None,
 ) -> None:
     """The final phase: fix the worst tets, their dihedral angles, then the mean.
 
@@ -709,6 +729,7 @@ def _polish(
             return False
         return True
 
+    enter("quality flips")
     stage(lambda: _repair(state, movable, opts, limit=None), np.inf)
 
     def dihedral_repair() -> None:
@@ -716,14 +737,17 @@ def _polish(
 
     # slivers and needles are gone; small and large dihedral angles may remain
     # (the polish rounds win back most of what this costs the mean)
+    enter("dihedral repair")
     stage(dihedral_repair, DIHEDRAL_FIRST_COST, DIHEDRAL_RHO_FLOOR)
+    enter("dihedral finish")
     stage(
         lambda: _dihedral_finish(state, movable),
         DIHEDRAL_FIRST_COST,
         DIHEDRAL_RHO_FLOOR,
     )
     flips = [state.tets.shape[0]]  # the last round's mean flips (first: run them)
-    for _ in range(opts.polish_rounds):
+    for k in range(1, opts.polish_rounds + 1):
+        enter(f"polish round {k}")
         if not stage(
             lambda: flips.append(_polish_round(state, movable, opts, flips[-1])), 0.0
         ):
@@ -731,8 +755,10 @@ def _polish(
     # the mean flips guard the radius ratio, not the dihedral angles: repair the
     # angles again where that is cheap (on meshes whose bad angles sit at a fixed
     # boundary it would trade a lot of mean for angles it cannot fix)
+    enter("final dihedral repair")
     stage(dihedral_repair, DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
     # what is left below 30 degrees: its own angles, the radius ratio as a guard
+    enter("final dihedral finish")
     stage(
         lambda: _dihedral_finish(state, movable),
         DIHEDRAL_MEAN_COST,
@@ -743,6 +769,7 @@ def _polish(
     # no angle below 30 degrees is left (sphere_0.85: 28.5 -> 30.1 degrees, worst
     # radius ratio 0.406 -> 0.402; where an angle stays, as on the medium sphere's
     # 28.3 -> 29.7, the better radius ratio is kept)
+    enter("last resort")
     stage(lambda: _last_resort(state, movable), DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
 
 
