@@ -215,6 +215,7 @@ def improve(
     tol: float,
     fallback: str,
     mode: str,
+    sizing: str,
     quality_phase: bool,
     quality: str,
     boundary: str,
@@ -268,6 +269,7 @@ def improve(
             tol=tol,
             fallback=fallback,
             mode=mode,
+            sizing=sizing if sizing in ("input", "uniform") else "input",
             quality_phase=quality_phase,
             quality=quality,
             boundary=boundary,
@@ -289,6 +291,7 @@ def improve(
             threads=threads or 0,
             overwrite=overwrite,
             histograms=plot_path is not None,
+            sizing=sizing,
         )
         for src, dst in pairs
     ]

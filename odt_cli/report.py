@@ -66,6 +66,12 @@ def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, An
             "interface_faces": summary.interface_faces,
             "embedded_faces": summary.embedded_faces,
             "free_vertices": summary.free_vertices,
+            "edge_length": {
+                "min": summary.edge_length_min,
+                "median": summary.edge_length_median,
+                "max": summary.edge_length_max,
+            },
+            "size_spread": summary.size_spread,
             "histogram": {
                 "radius_ratio_edges": [
                     round(float(e), EDGE_DIGITS) for e in HISTOGRAM_EDGES
@@ -222,14 +228,34 @@ def render_improve(
             console.width,
         )
     )
+    # the sizes' line last, under the quality lines
+    size = (extra or {}).get("sizes")
     for key, value in (extra or {}).items():
-        console.print(f"{key}: {_esc(value)}", highlight=False, soft_wrap=True)
+        if key != "sizes":
+            console.print(f"{key}: {_esc(value)}", highlight=False, soft_wrap=True)
+    if size:
+        console.print(f"sizes: {_esc(size)}", highlight=False, soft_wrap=True)
 
 
 def _esc(text: str) -> str:
     from rich.markup import escape
 
     return escape(text)
+
+
+def size_line(size: Any) -> str:
+    """The Table-1 print's line for the sizes (``ImproveResult.size``)."""
+    if size is None:
+        return ""
+    kept = {"input": "the input's", "field": "the size field's"}.get(
+        size.sizing, "the input's (not kept: --sizing uniform)"
+    )
+    return (
+        f"{kept} sizes, h_after/h_target median {size.ratio_median:.3f} "
+        f"(5-95 %: {size.ratio_p5:.3f}-{size.ratio_p95:.3f}), "
+        f"{100 * size.moved_share:.1f} % of vertices changed size by > "
+        f"{100 * size.moved_above:.0f} %"
+    )
 
 
 def stats_line(summary: QualitySummary, file: str) -> dict[str, Any]:
@@ -279,6 +305,7 @@ def improve_dict(
         "rolled_back": list(result.rolled_back),
         "bad": result.bad.as_dict() if result.bad is not None else None,
         "boundary_shift": result.boundary_shift,
+        "size": result.size.as_dict() if result.size is not None else None,
         "cycles": [record.as_dict() for record in result.history],
     }
     if surface is not None:

@@ -22,7 +22,9 @@ A *stats object* (an ``odt stats`` line, and ``input`` / ``output`` below)
     ``dihedral_deg`` {``min``, ``max``} (float, degrees),
     ``mean_ratio`` {``min``, ``mean``} (float), ``odt_energy`` (float),
     ``regions``, ``interface_faces``, ``embedded_faces``, ``free_vertices``
-    (int), ``histogram`` {``radius_ratio_edges`` (list of float, rounded),
+    (int), ``edge_length`` {``min``, ``median``, ``max``} (float),
+    ``size_spread`` (float: the 95th over the 5th percentile of the vertex
+    sizes), ``histogram`` {``radius_ratio_edges`` (list of float, rounded),
     ``counts`` (list of int)}.
 
 ``odt improve``
@@ -36,6 +38,9 @@ A *stats object* (an ``odt stats`` line, and ``input`` / ``output`` below)
     ``rolled_back`` (list of str),
     ``bad`` {``threshold`` (float: ``--threshold``), ``count``, ``locked``,
     ``locked_two_faces``, ``face_bound`` (int)}, ``boundary_shift`` (float),
+    ``size`` {``sizing`` (str: "input", "uniform" or "field"),
+    ``ratio_median``, ``ratio_p5``, ``ratio_p95``, ``moved_share``,
+    ``moved_above`` (float)},
     ``cycles`` (list of {``cycle``, ``moved``, ``illegal``, ``fallback``,
     ``kept``, ``guarded``, ``flips``, ``quality_flips``, ``optimized`` (int),
     ``seconds`` (float), ``radius_ratio`` {``min``, ``mean``},
@@ -81,6 +86,8 @@ STATS_OBJECT: dict[str, type] = {
     "interface_faces": int,
     "embedded_faces": int,
     "free_vertices": int,
+    "edge_length": dict,
+    "size_spread": float,
     "histogram": dict,
 }
 SURFACE_OBJECT: dict[str, type] = {
@@ -116,6 +123,7 @@ KEYS: dict[str, dict[str, tuple[type, str]]] = {
         "rolled_back": (list, "ok"),
         "bad": (dict, "ok"),
         "boundary_shift": (float, "ok"),
+        "size": (dict, "ok"),
         "cycles": (list, "ok"),
         "surface": (dict, "surface"),
     },
