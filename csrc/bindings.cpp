@@ -5,6 +5,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -159,7 +160,6 @@ void bind_stars(nb::module_& m) {
       [](const In<index_t, nb::ndim<1>>& flat, const In<index_t, nb::ndim<1>>& indptr) {
         require(indptr.shape(0) >= 1, "fill_stars: indptr needs n + 1 entries");
         const index_t n = static_cast<index_t>(indptr.shape(0)) - 1;
-        require(all_below(flat, n), "fill_stars: a vertex index is out of range");
         const index_t* ip = indptr.data();
         require(ip[0] == 0 && ip[n] == static_cast<index_t>(flat.shape(0)),
                 "fill_stars: indptr must run from 0 to len(flat)");
@@ -169,7 +169,8 @@ void bind_stars(nb::module_& m) {
           nb::gil_scoped_release release;
           ok = odt::fill_stars(vec_view(flat), vec_view(indptr), view);
         }
-        require(ok, "fill_stars: indptr does not match the vertex counts of flat");
+        require(ok, "fill_stars: a vertex is out of range or indptr does not match "
+                "the vertex counts of flat");
         return out;
       },
       nb::arg("flat"), nb::arg("indptr"),
@@ -206,6 +207,28 @@ void bind_stars(nb::module_& m) {
       },
       nb::arg("indptr"), nb::arg("vertex_idx"),
       "Most tets around any of vertex_idx (CSR indptr), at least 1.");
+  m.def(
+      "unique_edges",
+      [](const TetsIn& tets) {
+        const index_t* d = tets.data();
+        const std::size_t count = 4 * tets.shape(0);
+        index_t n = 0;
+        for (std::size_t i = 0; i < count; ++i) {
+          require(d[i] >= 0, "unique_edges: a vertex index is negative");
+          n = std::max(n, d[i] + 1);
+        }
+        std::vector<index_t> edges;
+        {
+          nb::gil_scoped_release release;
+          edges = odt::unique_edges(tets_view(tets), n);
+        }
+        const index_t k = static_cast<index_t>(edges.size() / 2);
+        auto [out, data] = new_mat<index_t>(k, 2);
+        std::copy(edges.begin(), edges.end(), data);
+        return out;
+      },
+      nb::arg("tets"),
+      "(k, 2) int64: every edge of tets once, lower index first, sorted.");
 }
 
 // ------------------------------------------------------------------ fallback

@@ -20,7 +20,8 @@ from odt_cli.engine.quality import (
     radius_ratios,
     signed_volumes,
 )
-from odt_cli.engine.topology import TET_FACES, vertex_tets
+from odt_cli.engine.sizing import unique_edges as numpy_unique_edges
+from odt_cli.engine.topology import TET_FACES, unique_edges, vertex_tets
 from odt_cli.io import read_mesh
 
 from .conftest import SAMPLES, oriented, random_cube
@@ -196,6 +197,20 @@ def test_greedy_colors_are_proper_and_greedy(order):
         assert colors[v] == min(set(range(len(taken) + 1)) - taken)
     with pytest.raises(ValueError):
         _core.greedy_colors(indptr, indices, tets, np.array([n]), n)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_unique_edges_match_numpy_unique(seed):
+    points, tets = random_cube(300, seed)
+    tets = np.concatenate([tets, [[0, 1, 2, 0]]])  # a repeated corner: edge (0, 0)
+    pairs = np.sort(tets[:, [0, 0, 0, 1, 1, 2, 1, 2, 3, 2, 3, 3]].reshape(-1, 2, 6), 1)
+    expect = np.unique(pairs.transpose(0, 2, 1).reshape(-1, 2), axis=0)
+    got = unique_edges(tets)
+    assert got.dtype == np.int64 and np.array_equal(got, expect)
+    assert np.array_equal(got, numpy_unique_edges(tets))  # sizing.py's version
+    assert unique_edges(np.zeros((0, 4), dtype=np.int64)).shape == (0, 2)
+    with pytest.raises(ValueError):
+        unique_edges(np.array([[0, 1, 2, -1]]))
 
 
 def test_largest_star_matches_numpy():

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from . import core
 from .mesh import TetMesh
-from .topology import TET_EDGES, TET_FACES
+from .topology import TET_EDGES, TET_FACES, unique_edges
 
 _core = core.load()
 
@@ -264,8 +264,6 @@ def summarize_arrays(
     One compiled pass (:func:`tet_measure_columns`); the numpy measures of this
     module are the reference it is tested against.
     """
-    from .sizing import unique_edges
-
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]
     edges = unique_edges(tets)
