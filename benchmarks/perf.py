@@ -37,7 +37,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cycles", type=int, default=10)
     parser.add_argument("--peers", default="gmsh,mmg")
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument(
+        "--busy",
+        action="store_true",
+        help="keep one core busy with a spinning process while timing (the "
+        "'other core busy' comparison)",
+    )
     ns = parser.parse_args(argv)
+    spinner = None
+    if ns.busy:
+        import subprocess
+
+        spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        return _run(ns)
+    finally:
+        if spinner is not None:
+            spinner.kill()
+            spinner.wait()
+
+
+def _run(ns: argparse.Namespace) -> int:
     meshes = ns.meshes or [
         HERE / "meshes" / n for n in DEFAULT if (HERE / "meshes" / n).exists()
     ]
@@ -58,17 +78,20 @@ def main(argv: list[str] | None = None) -> int:
                         if "error" in res:
                             raise RuntimeError(f"odt failed: {res['error']}")
                         wall, rss = res["wall_seconds"], res["peak_rss_mb"]
+                        stages = res["report"].get("stages") or {}
                     else:
                         out = Path(tmp) / f"{tool}{peers.DEFAULT_SUFFIX[tool]}"
                         proc = peers.run_peer_process(tool, path, out)
                         if proc.returncode != 0:
                             continue
                         wall, rss = proc.wall_seconds, proc.peak_rss_mb
+                        stages = {}
                     if tool not in best or wall < best[tool]["wall"]:
                         got = peers.read_tet_mesh(out)
                         best[tool] = {
                             "wall": wall,
                             "rss_mb": rss,
+                            "stages": stages,
                             **peers.quality_summary(got.points, got.tets),
                         }
             row = {
@@ -92,6 +115,7 @@ def _line(row: dict[str, Any], peer_names: list[str], cycles: int) -> list[str]:
         f"{1e6 * o['wall'] / (row['tets'] * cycles):.2f}",
         f"{1024 * o['rss_mb'] / row['tets']:.2f}",
         f"{o['rho_min']:.3f}/{o['rho_mean']:.3f}",
+        _stages(o.get("stages") or {}, o["wall"]),
     ]
     for p in peer_names:
         if p in row:
@@ -106,8 +130,18 @@ def _line(row: dict[str, Any], peer_names: list[str], cycles: int) -> list[str]:
     return cells
 
 
+def _stages(stages: dict[str, float], wall: float) -> str:
+    """odt's seconds per stage (its --json ``stages``), and the rest of the
+    process's wall time (start-up, imports, exit) last."""
+    keys = ("read", "cycles", "quality_phase", "write")
+    parts = [f"{stages.get(k, 0.0):.2f}" for k in keys]
+    rest = wall - sum(stages.values())
+    return "/".join([*parts, f"{rest:.2f}"])
+
+
 def _header(peer_names: list[str]) -> list[str]:
     h = ["mesh", "tets", "odt s", "odt us/tet/cycle", "odt KB/tet", "odt rho min/mean"]
+    h += ["odt stages s (read/cycles/quality/write/start-up)"]
     for p in peer_names:
         h += [f"{p} s", f"odt/{p}", f"{p} rho min/mean"]
     return h

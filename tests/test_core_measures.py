@@ -20,7 +20,6 @@ from odt_cli.engine.quality import (
     radius_ratios,
     signed_volumes,
 )
-from odt_cli.engine.sizing import unique_edges as numpy_unique_edges
 from odt_cli.engine.topology import TET_FACES, unique_edges, vertex_tets
 from odt_cli.io import read_mesh
 
@@ -33,6 +32,18 @@ REGULAR = np.array([[1, 1, 1], [-1, 1, -1], [1, -1, -1], [-1, -1, 1]], dtype=flo
 random_tets = arrays(
     np.float64, (8, 4, 3), elements=st.floats(-10, 10, allow_nan=False, width=64)
 )
+
+
+def numpy_unique_edges(tets: IndexArray) -> IndexArray:
+    """Every edge once, lower index first, by one numpy sort (the reference)."""
+    t = np.asarray(tets, dtype=np.int64)
+    a = t[:, [0, 0, 0, 1, 1, 2]].ravel()
+    b = t[:, [1, 2, 3, 2, 3, 3]].ravel()
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    n = int(hi.max()) + 1 if len(hi) else 1
+    keys = np.unique(lo * n + hi)  # one int64 sort, far cheaper than axis=0
+    return np.stack([keys // n, keys % n], axis=1)
+
 
 
 def as_mesh(tet_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

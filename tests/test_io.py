@@ -83,10 +83,14 @@ def test_no_tets_and_unknown_suffix(tmp_path):
     meshio.write(path, meshio.Mesh(np.eye(3), [("triangle", np.array([[0, 1, 2]]))]))
     with pytest.raises(MeshReadError, match="no tetrahedra"):
         read_mesh(path)
+    unknown = tmp_path / "x.foo"
+    unknown.write_text("some data")
     with pytest.raises(MeshReadError, match="use one of"):
-        read_mesh(tmp_path / "x.foo")
-    with pytest.raises(MeshReadError, match="no such file"):
-        read_mesh(tmp_path / "missing.msh")
+        read_mesh(unknown)
+    # a missing file is "no such file", whatever its suffix
+    for missing in ("missing.msh", "missing.foo", "x.off.missing"):
+        with pytest.raises(MeshReadError, match="no such file"):
+            read_mesh(tmp_path / missing)
 
 
 def test_invalid_meshes_are_refused():

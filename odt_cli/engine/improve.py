@@ -264,7 +264,7 @@ class BadTets:
     and when two of their faces are constrained no flip can remove them either
     (``locked_two_faces``) without changing the boundary.  ``face_bound`` counts
     bad tets on a constrained face so poor that no apex over it reaches the
-    threshold (``kernels.best_apex_radius_ratio``): while that face stays,
+    threshold (``best_apex_radius_ratio`` in csrc/measures.cpp): while that face stays,
     nothing can make such a tet good.
     """
 

@@ -36,6 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import OdtError
+from .topology import unique_edges
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -50,7 +51,7 @@ SIZE_EXPONENT = 2.5
 
 # How hard each cycle corrects the density toward the target sizes (the power of
 # target / current in :func:`corrected_sizes`).
-CONTROL_RATE = 2.0
+CONTROL_RATE = 3.0
 
 # Differences of current from target sizes up to this (in log) are left alone:
 # smaller ones are the smoothed field's residual noise, which ODT should be free
@@ -69,19 +70,8 @@ class SizeFieldError(OdtError, ValueError):
     """A size field does not fit the mesh (length, sign, finiteness)."""
 
 
-def unique_edges(tets: IndexArray) -> IndexArray:
-    """(k, 2) int64: every edge of ``tets`` once, lower index first."""
-    t = np.asarray(tets, dtype=np.int64)
-    a = t[:, [0, 0, 0, 1, 1, 2]].ravel()
-    b = t[:, [1, 2, 3, 2, 3, 3]].ravel()
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    n = int(hi.max()) + 1 if len(hi) else 1
-    keys = np.unique(lo * n + hi)  # one int64 sort, far cheaper than axis=0
-    return np.stack([keys // n, keys % n], axis=1)
-
-
 def vertex_sizes(points: FloatArray, edges: IndexArray) -> FloatArray:
-    """Mean length of each vertex's edges (``edges`` from :func:`unique_edges`)."""
+    """Mean length of each vertex's edges (``edges`` from ``topology.unique_edges``)."""
     n = len(points)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
     total = np.bincount(edges.ravel(), weights=np.repeat(lengths, 2), minlength=n)
