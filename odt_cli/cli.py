@@ -109,7 +109,10 @@ def _debug(ctx: click.Context) -> bool:
     **opt.NO_ENV,
 )
 @opt.threshold("Count tets with radius ratio below this.")
-@opt.fail_below("Exit with status 3 if some mesh's minimum radius ratio is lower.")
+@opt.fail_below(
+    "Exit with status 3 if some mesh's minimum radius ratio is lower (one line "
+    "each names the mesh, its value and the threshold)."
+)
 @opt.jobs("Files read at once, each in its own process.")
 @opt.scheduler("Measure the files on the Dask cluster at ADDRESS (needs odt[dask]).")
 @opt.verbosity("No table (errors and --fail-below lines only).")
@@ -199,7 +202,10 @@ def stats(
     help="Allow an output to be its input file itself.",
     **opt.NO_ENV,
 )
-@opt.fail_below("Exit with status 3 if the result's minimum radius ratio is lower.")
+@opt.fail_below(
+    "Exit with status 3 if the result's minimum radius ratio is lower (one line "
+    "names the output, its value and the threshold)."
+)
 @click.pass_context
 def improve(
     ctx: click.Context,

@@ -83,10 +83,14 @@ def test_no_tets_and_unknown_suffix(tmp_path):
     meshio.write(path, meshio.Mesh(np.eye(3), [("triangle", np.array([[0, 1, 2]]))]))
     with pytest.raises(MeshReadError, match="no tetrahedra"):
         read_mesh(path)
+    unknown = tmp_path / "x.foo"
+    unknown.write_text("data")
     with pytest.raises(MeshReadError, match="use one of"):
-        read_mesh(tmp_path / "x.foo")
-    with pytest.raises(MeshReadError, match="no such file"):
-        read_mesh(tmp_path / "missing.msh")
+        read_mesh(unknown)
+    # a missing file is "no such file", whatever its suffix (issue 15)
+    for name in ("missing.msh", "x.off.missing", "missing.foo"):
+        with pytest.raises(MeshReadError, match="no such file"):
+            read_mesh(tmp_path / name)
 
 
 def test_invalid_meshes_are_refused():
