@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING
 
 import click
 
-from . import __version__
 from . import options as opt
 from .console import Exit, bad_input, configure_logging, error, from_interrupt
 from .errors import CoreMissingError, OdtError
@@ -29,6 +28,16 @@ from .errors import CoreMissingError, OdtError
 if TYPE_CHECKING:
     from .batch import Reports
     from .tasks import Task
+
+
+def _print_version(ctx: click.Context, value: bool) -> None:
+    # the version comes from importlib.metadata (~0.1 s): only when asked
+    if not value or ctx.resilient_parsing:
+        return
+    from . import _version
+
+    click.echo(f"odt, version {_version()}")
+    ctx.exit()
 
 
 class Interrupted(BaseException):
@@ -58,7 +67,14 @@ class _Group(click.Group):
         "auto_envvar_prefix": opt.ENV_PREFIX,
     },
 )
-@click.version_option(__version__, prog_name="odt")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=lambda ctx, _param, value: _print_version(ctx, value),
+    help="Show the version and exit.",
+)
 @click.option(
     "--debug",
     is_flag=True,
