@@ -91,12 +91,12 @@ def render_stats(
     summaries = [s for _, s in rows]
     any_inverted = any(s.inverted for s in summaries)
     columns = [
-        _Column("points", [f"{s.points:,}" for s in summaries], drop=3),
+        _Column("points", [f"{s.points:,}" for s in summaries], drop=2),
         _Column("tets", [f"{s.tets:,}" for s in summaries]),
         _Column(
             "inverted",
             [f"{s.inverted:,}" for s in summaries],
-            drop=0 if any_inverted else 2,
+            drop=0 if any_inverted else 3,
         ),
         _Column("min", [f"{s.radius_ratio_min:.3g}" for s in summaries]),
         _Column("mean", [f"{s.radius_ratio_mean:.3f}" for s in summaries]),
