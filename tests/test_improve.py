@@ -156,7 +156,7 @@ def test_work_order_round_trip_and_locality():
     # improve works in a Morton numbering; going there and back must give the
     # input exactly (points, tets, regions, cell data), and the numbering must
     # bring the vertices of a tet closer together in memory
-    from odt_cli.engine.improve import _WorkOrder
+    from odt_cli.engine.state import WorkOrder as _WorkOrder
 
     base = carved_two_region(300, seed=3)
     rng = np.random.default_rng(0)
@@ -244,14 +244,14 @@ def icosahedron_star(offset: np.ndarray) -> TetMesh:
 
 
 def _state_of(mesh: TetMesh):  # type: ignore[no-untyped-def]
-    from odt_cli.engine import improve as engine
+    from odt_cli.engine.state import WorkOrder
 
-    order = engine._WorkOrder.of(mesh)
+    order = WorkOrder.of(mesh)
     return order, order.state(mesh, None), mesh.free_vertex_mask[order.perm]
 
 
 def test_last_resort_keeps_a_move_that_clears_every_angle() -> None:
-    from odt_cli.engine import improve as engine
+    from odt_cli.engine import quality_phase as engine
     from odt_cli.engine.quality import dihedral_angles
 
     mesh = icosahedron_star(np.array([0.0, 0.0, 0.0]))
@@ -262,7 +262,7 @@ def test_last_resort_keeps_a_move_that_clears_every_angle() -> None:
     assert angles.min() < 30.0  # the precondition: an angle to clear
     order, state, movable = _state_of(mesh)
     rho_before = radius_ratios(mesh.points[mesh.tets]).min()
-    engine._last_resort(state, movable)
+    engine.last_resort(state, movable)
     out = order.mesh(mesh, state)
     tp = out.points[out.tets]
     angles = np.degrees(dihedral_angles(tp))
@@ -274,7 +274,7 @@ def test_last_resort_keeps_a_move_that_clears_every_angle() -> None:
 
 
 def test_last_resort_is_undone_where_an_angle_stays() -> None:
-    from odt_cli.engine import improve as engine
+    from odt_cli.engine import quality_phase as engine
 
     # the same star plus a fixed sliver glued on a face: nothing can lift it
     base = icosahedron_star(np.array([1.1, 0.2, 0.1]))
@@ -289,5 +289,5 @@ def test_last_resort_is_undone_where_an_angle_stays() -> None:
     )
     order, state, movable = _state_of(mesh)
     before = state.points
-    engine._last_resort(state, movable)
+    engine.last_resort(state, movable)
     assert state.points is before  # restored: the saved arrays themselves

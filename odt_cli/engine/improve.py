@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import logging
 import time
-import weakref
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -47,13 +46,12 @@ from .kernels import (
     face_rho_bounds,
     inverted_and_flat,
     tet_qualities,
-    vertex_min,
 )
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
-from .optimize import SlideConstraints, optimize_vertices, smooth_mean_quality
 from .quality import QualitySummary, summarize
-from .retriangulate import SINE_RHO_WEIGHT, flip_to_delaunay, flip_to_quality
+from .quality_phase import QUALITY_CHOICES, polish, repair, worst
+from .retriangulate import flip_to_delaunay
 from .sizing import (
     SIZING_CHOICES,
     SizeReport,
@@ -63,22 +61,14 @@ from .sizing import (
     size_report,
     tet_density,
 )
-from .topology import TET_FACES, locality_order
+from .state import MIN_SLACK, State, WorkOrder, restore, snapshot
+from .topology import TET_FACES
 
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
-
-# CLI spelling of --quality -> (metric of the flip kernel, of the compiled
-# measures and optimisation kernels, ``kernels.METRIC_IDS``)
-QUALITY_CHOICES = {
-    "radius-ratio": ("radius_ratio", "radius_ratio"),
-    "dihedral": ("min_sine", "dihedral"),
-    "mean-ratio": ("mean_ratio", "mean_ratio"),
-    "combined": ("radius_ratio", "combined"),
-}
 
 
 @dataclass(frozen=True)
@@ -226,30 +216,9 @@ class CycleRecord:
         }
 
 
-# Comparisons of a mesh's worst radius ratio with the input's allow this slack.
-MIN_SLACK = 1e-12
-
-# Min-objective flip passes start only from tets below this quality.
-SKIP_ABOVE = 0.5
-
 # The cycles' guard (see _cycle), switched on when a cycle leaves the worst tet
 # below the input's.
 GUARD_NONE, GUARD_FLIPS = 0, 1
-
-# Ascent steps per vertex and polish round: the first step wins nearly all of it
-# (cube, 57k tets: mean 0.8700 after 1 step, 0.8704 after 5, from 0.8665), and the
-# rounds alternate with flips, so 2 steps measured as good as 5 in 60 % of the time.
-POLISH_STEPS = 2
-# A polish round's mean flips are skipped once the previous round's flipped
-# fewer than this fraction of the tets (cube, 57k tets: 487, 30, 10, 6 flips).
-POLISH_FLIP_SKIP = 0.002
-# With the radius ratio (the default measure), the polish's mean flips start only
-# from tets below this: a flip among good tets rarely raises the mean (cube_445k:
-# 7.7 -> 6.5-7.2 s in-process, mean 0.9002 either way; on the five Gmsh-style
-# meshes and ten re-meshed ones the mean moved by at most 0.0001; 0.7 cost cube
-# 0.0008).  Not with the other measures: with --quality dihedral it left
-# two_materials at 23.3 degrees instead of 30.1.
-POLISH_FLIP_START_BELOW = 0.8
 
 # Tets below this radius ratio count as "bad" in the account of what remains.
 BAD_RHO = 0.1
@@ -297,87 +266,6 @@ class ImproveResult:
     boundary_shift: float = 0.0
     # the output's sizes against the target (the input's own with "uniform")
     size: SizeReport | None = None
-
-
-@dataclass
-class _State:
-    """The working mesh of a run: arrays plus the locks and parents carried along."""
-
-    points: FloatArray
-    tets: IndexArray
-    locked: BoolArray
-    neighbors: IndexArray
-    parent: IndexArray  # into the tets of the input mesh
-    slide: SlideConstraints | None = None
-    # target size per working vertex (None: the paper's uniform formula (5)),
-    # and the controller's correction of the density's sizes (see _cycle)
-    sizes: FloatArray | None = None
-    size_gain: FloatArray | None = None
-    # metric -> (points, tets it was measured on, qualities); the arrays are only
-    # ever replaced, never changed in place, so identity tells a fresh value
-    _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
-        default_factory=dict, repr=False
-    )
-
-    def qualities(self, metric: str) -> FloatArray:
-        """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names).
-
-        Read-only, and measured once per state of the arrays.
-        """
-        hit = self._measured.get(metric)
-        if hit is not None and hit[0]() is self.points and hit[1]() is self.tets:
-            return hit[2]
-        q = tet_qualities(self.points, self.tets, METRIC_IDS[metric])
-        q.flags.writeable = False
-        self._measured[metric] = (weakref.ref(self.points), weakref.ref(self.tets), q)
-        return q
-
-    def flipped(self, result: object) -> int:
-        self.tets = result.tets  # type: ignore[attr-defined]
-        self.locked = result.locked  # type: ignore[attr-defined]
-        self.neighbors = result.neighbors  # type: ignore[attr-defined]
-        self.parent = self.parent[result.parent]  # type: ignore[attr-defined]
-        return int(result.n_flips)  # type: ignore[attr-defined]
-
-
-@dataclass(frozen=True)
-class _WorkOrder:
-    """The numbering a run works in (:func:`topology.locality_order`), and back.
-
-    The input's point numbering is restored on output; tets come out sorted by
-    the input tet they inherit from, so untouched tets keep their input order.
-    """
-
-    perm: IndexArray  # old index of each working point
-    tet_order: IndexArray  # old index of each working tet
-
-    @classmethod
-    def of(cls, mesh: TetMesh) -> _WorkOrder:
-        perm, tet_order = locality_order(mesh.points, mesh.tets)
-        return cls(perm, tet_order)
-
-    def state(self, mesh: TetMesh, slide: SlideConstraints | None) -> _State:
-        inv = np.empty_like(self.perm)
-        inv[self.perm] = np.arange(len(self.perm))
-        tet_inv = np.empty_like(self.tet_order)
-        tet_inv[self.tet_order] = np.arange(len(self.tet_order))
-        nbr = mesh.neighbors[self.tet_order]
-        return _State(
-            points=mesh.points[self.perm],
-            tets=inv[mesh.tets[self.tet_order]],
-            locked=mesh.locked_faces[self.tet_order],
-            neighbors=np.where(nbr >= 0, tet_inv[np.maximum(nbr, 0)], -1),
-            parent=self.tet_order.copy(),
-            slide=slide,
-        )
-
-    def mesh(self, mesh: TetMesh, state: _State) -> TetMesh:
-        points = np.empty_like(state.points)
-        points[self.perm] = state.points
-        by_parent = np.argsort(state.parent, kind="stable")
-        return mesh.with_points(points).with_tets(
-            self.perm[state.tets[by_parent]], state.parent[by_parent]
-        )
 
 
 def improve(
@@ -433,7 +321,7 @@ def improve(
         sizing_name = opts.sizing
     rng = np.random.default_rng(opts.seed)
     before = summarize(mesh, threshold=opts.threshold)
-    order = _WorkOrder.of(mesh)
+    order = WorkOrder.of(mesh)
     movable = mesh.free_vertex_mask[order.perm]
     slide = (
         slide_constraints(mesh, tolerance=opts.slide_tolerance)
@@ -451,12 +339,12 @@ def improve(
         state.size_gain = np.ones(len(state.sizes))
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
-    last_good = _snapshot(state)
+    last_good = snapshot(state)
     # the input's worst radius ratio, less a hair: the compiled and the numpy
     # measures differ in the last bits, and an unchanged locked sliver must count
     # as "not worse"
     in_min = before.radius_ratio_min - MIN_SLACK
-    best = _snapshot(state)
+    best = snapshot(state)
     best_key = _rank(in_min, before.radius_ratio_min, before.radius_ratio_mean)
     history: list[CycleRecord] = []
     rolled_back: list[str] = []
@@ -470,23 +358,23 @@ def improve(
         smooth, n_flips, q_flips, optimized = _cycle(
             state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
         )
-        if opts.quality_phase and guard == GUARD_NONE and _worst(state) < in_min:
+        if opts.quality_phase and guard == GUARD_NONE and worst(state) < in_min:
             # the Delaunay flips made slivers the repair could not remove (meshes
             # whose vertices are nearly all on the boundary): redo the cycle with
             # flips that never make a tet worse than the input's worst (unless
             # they replace one), and keep them on
-            _restore(state, last_good)
+            restore(state, last_good)
             guard = GUARD_FLIPS
             smooth, n_flips, q_flips, optimized = _cycle(
                 state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
             )
-        if opts.quality_phase and smooth_guard is None and _worst(state) < in_min:
+        if opts.quality_phase and smooth_guard is None and worst(state) < in_min:
             # still worse: the ODT moves themselves made tets the repair could
             # not lift (anisotropic meshes, whose formula-(5) steps overshoot):
             # redo it with moves shortened until no star falls below the input's
             # worst tet (cylinder_plate_gmsh: mean 0.298 -> 0.40, where every
             # unguarded cycle ended below the input's worst and was discarded)
-            _restore(state, last_good)
+            restore(state, last_good)
             smooth_guard = in_min
             smooth, n_flips, q_flips, optimized = _cycle(
                 state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
@@ -498,9 +386,9 @@ def improve(
             rolled_back.append(f"cycle {cycle}: {problem}")
             stop_reason = f"invariant violated in cycle {cycle}, rolled back"
             logger.warning("cycle %d rolled back: %s", cycle, problem)
-            _restore(state, last_good)
+            restore(state, last_good)
             break
-        last_good = _snapshot(state)
+        last_good = snapshot(state)
         rho = state.qualities("radius_ratio")
         record = CycleRecord(
             cycle=cycle,
@@ -523,7 +411,7 @@ def improve(
             on_cycle(record)
         key = _rank(in_min, record.rho_min, record.rho_mean)
         if key > best_key:
-            best, best_key = _snapshot(state), key
+            best, best_key = snapshot(state), key
         if opts.tol > 0 and abs(record.rho_mean - prev_mean) < opts.tol:
             stop_reason = "converged"
             break
@@ -531,17 +419,17 @@ def improve(
     if opts.quality_phase and not rolled_back:
         # the final phase starts from the best cycle: on boundary-dominated meshes
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
-        _restore(state, best)
-        _polish(state, q_movable, opts, in_min, enter=enter)
+        restore(state, best)
+        polish(state, q_movable, opts, in_min, enter=enter)
         if not _final_ok(state, n_locked, n_flat, in_min):
-            _restore(state, best)
+            restore(state, best)
     enter("checks")
     final = order.mesh(mesh, state)
     rho_ids = METRIC_IDS["radius_ratio"]
     if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
         if opts.quality_phase:
             # never return a mesh whose worst tet is worse than the input's
-            _restore(state, best)
+            restore(state, best)
             final = order.mesh(mesh, state)
             stop_reason += "; returned the best cycle"
         else:
@@ -602,7 +490,7 @@ def bad_tets(
 
 
 def _cycle(
-    state: _State,
+    state: State,
     movable: BoolArray,
     q_movable: BoolArray,
     opts: ImproveOptions,
@@ -645,7 +533,7 @@ def _cycle(
     )
     q_flips = optimized = 0
     if opts.quality_phase:
-        q_flips, optimized = _repair(state, q_movable, opts, limit=opts.sliver_limit)
+        q_flips, optimized = repair(state, q_movable, opts, limit=opts.sliver_limit)
     if state.sizes is not None and state.size_gain is not None:
         # steer the density so the target sizes are the cycles' fixed point
         current = input_sizes(state.points, state.tets)
@@ -653,293 +541,12 @@ def _cycle(
     return smooth, n_flips, q_flips, optimized
 
 
-def _density(state: _State) -> FloatArray | None:
+def _density(state: State) -> FloatArray | None:
     """One density per tet for the ODT moves (None: formula (5))."""
     if state.sizes is None:
         return None
     gain = state.size_gain if state.size_gain is not None else 1.0
     return tet_density(state.sizes * gain, state.tets)
-
-
-def _worst(state: _State) -> float:
-    return float(state.qualities("radius_ratio").min())
-
-
-def _repair(
-    state: _State,
-    movable: BoolArray,
-    opts: ImproveOptions,
-    *,
-    limit: float | None,
-    quality: str | None = None,
-) -> tuple[int, int]:
-    """Quality flips around the tets below ``limit``, optimise their vertices, flip.
-
-    ``limit=None`` takes every tet for the first flips and ``max(worst_floor,
-    the worst_fraction quantile)`` as the limit of the optimisation.  ``quality``
-    overrides ``opts.quality`` (a key of ``QUALITY_CHOICES``).
-    """
-    flip_metric, opt_metric = QUALITY_CHOICES[quality or opts.quality]
-    q = state.qualities(opt_metric)
-    if limit is None:
-        candidates = None
-        limit = max(opts.worst_floor, float(np.quantile(q, opts.worst_fraction)))
-    else:
-        candidates = q < limit
-    flips = 0
-    if candidates is None or candidates.any():
-        # start only from tets below SKIP_ABOVE: every flip that can raise a low
-        # minimum is still tried, and the pass is several times faster
-        flips += state.flipped(
-            flip_to_quality(
-                state.points,
-                state.tets,
-                state.locked,
-                neighbors=state.neighbors,
-                metric=flip_metric,
-                candidate_mask=candidates,
-                skip_above=SKIP_ABOVE,
-            )
-        )
-        q = state.qualities(opt_metric)
-    bad = q < limit
-    if not bad.any():
-        return flips, 0
-    vs = _worst_first(state.tets, q, bad, movable)
-    opt = optimize_vertices(
-        state.points, state.tets, vs, metric=opt_metric, slide=state.slide
-    )
-    state.points = opt.points
-    flips += state.flipped(
-        flip_to_quality(
-            state.points,
-            state.tets,
-            state.locked,
-            neighbors=state.neighbors,
-            metric=flip_metric,
-            candidate_mask=state.qualities(opt_metric) < limit,
-        )
-    )
-    return flips, opt.moved
-
-
-def _worst_first(
-    tets: IndexArray, q: FloatArray, bad: BoolArray, movable: BoolArray
-) -> IndexArray:
-    """The movable vertices of the ``bad`` tets, worst first: each vertex's key is
-    the worst quality ``q`` among its bad tets."""
-    worst = vertex_min(tets, q, bad, len(movable))
-    vs = np.flatnonzero(movable & (worst < np.inf))
-    return vs[np.argsort(worst[vs], kind="stable")]
-
-
-# Dihedral angles outside [30, 150] degrees have a sine below sin(30 deg) (30.05 is
-# used: a hair of margin over round-off in how angles are reported); the final
-# phase repairs the tets whose min_sine (sine over the regular tet's) is below this.
-DIHEDRAL_REPAIR = float(np.sin(np.radians(30.05)) / (2.0 * np.sqrt(2.0) / 3.0))
-# A dihedral repair is undone if it lowers the mean radius ratio by more than this
-# fraction, or the worst quality below DIHEDRAL_RHO_FLOOR (where it was higher).
-DIHEDRAL_MEAN_COST = 0.004
-DIHEDRAL_FIRST_COST = 0.01  # before the polish rounds, which win most of it back
-DIHEDRAL_RHO_FLOOR = 0.4
-# The dihedral finish guards the radius ratio at this (where it was higher); its
-# flips' measure trades the dihedral sine against the same floor.
-DIHEDRAL_FINISH_RHO = DIHEDRAL_REPAIR / SINE_RHO_WEIGHT
-# The last resort's guard (see _polish): a hair above DIHEDRAL_RHO_FLOOR.
-LAST_RESORT_RHO = DIHEDRAL_RHO_FLOOR + 0.002
-
-
-def _polish(
-    state: _State,
-    movable: BoolArray,
-    opts: ImproveOptions,
-    in_min: float,
-    *,
-    enter: Callable[[str], None] = lambda name: None,
-) -> None:
-    """The final phase: fix the worst tets, their dihedral angles, then the mean.
-
-    Each stage is kept only if it lowers neither the worst tet of the chosen
-    quality (the dihedral repairs may trade it down to ``DIHEDRAL_RHO_FLOOR``) nor
-    the worst radius ratio below the input's, and costs the mean at most its
-    allowance (none for the polish rounds, ``DIHEDRAL_MEAN_COST`` for the dihedral
-    repairs); otherwise it is undone.  The polish rounds never lower the
-    minimum quality nor the minimum dihedral sine (their moves and their flips
-    are held at the current minima, or 30 degrees): what the repairs won stays,
-    and the last dihedral repair and finish only catch what the first left.
-    """
-    flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-
-    def stage(run: Callable[[], object], mean_cost: float, floor: float = 1.0) -> bool:
-        saved = _snapshot(state)
-        worst = float(state.qualities(opt_metric).min())
-        rho = state.qualities("radius_ratio")
-        # a state already below the input's worst tet may only climb
-        rho_floor = min(in_min, float(rho.min()))
-        mean = float(rho.mean())
-        run()
-        rho = state.qualities("radius_ratio")
-        if (
-            float(state.qualities(opt_metric).min()) < min(worst, floor) - MIN_SLACK
-            or float(rho.min()) < rho_floor
-            or float(rho.mean()) < mean * (1.0 - mean_cost)
-        ):
-            _restore(state, saved)
-            return False
-        return True
-
-    enter("quality flips")
-    stage(lambda: _repair(state, movable, opts, limit=None), np.inf)
-
-    def dihedral_repair() -> None:
-        _repair(state, movable, opts, limit=DIHEDRAL_REPAIR, quality="combined")
-
-    # slivers and needles are gone; small and large dihedral angles may remain
-    # (the polish rounds win back most of what this costs the mean)
-    enter("dihedral repair")
-    stage(dihedral_repair, DIHEDRAL_FIRST_COST, DIHEDRAL_RHO_FLOOR)
-    enter("dihedral finish")
-    stage(
-        lambda: _dihedral_finish(state, movable),
-        DIHEDRAL_FIRST_COST,
-        DIHEDRAL_RHO_FLOOR,
-    )
-    flips = [state.tets.shape[0]]  # the last round's mean flips (first: run them)
-    for k in range(1, opts.polish_rounds + 1):
-        enter(f"polish round {k}")
-        if not stage(
-            lambda: flips.append(_polish_round(state, movable, opts, flips[-1])), 0.0
-        ):
-            break
-    # the mean flips guard the radius ratio, not the dihedral angles: repair the
-    # angles again where that is cheap (on meshes whose bad angles sit at a fixed
-    # boundary it would trade a lot of mean for angles it cannot fix)
-    enter("final dihedral repair")
-    stage(dihedral_repair, DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
-    # what is left below 30 degrees: its own angles, the radius ratio as a guard
-    enter("final dihedral finish")
-    stage(
-        lambda: _dihedral_finish(state, movable),
-        DIHEDRAL_MEAN_COST,
-        DIHEDRAL_RHO_FLOOR,
-    )
-    # the last angles below 30 degrees: vertex moves that may lower the radius
-    # ratio to just above its floor (instead of the finish's 0.45), kept only if
-    # no angle below 30 degrees is left (sphere_0.85: 28.5 -> 30.1 degrees, worst
-    # radius ratio 0.406 -> 0.402; where an angle stays, as on the medium sphere's
-    # 28.3 -> 29.7, the better radius ratio is kept)
-    enter("last resort")
-    stage(lambda: _last_resort(state, movable), DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
-
-
-def _last_resort(state: _State, movable: BoolArray) -> None:
-    """:func:`_dihedral_finish` guarded at ``LAST_RESORT_RHO``, moves only; undone
-    unless every dihedral angle ends within 30-150 degrees."""
-    saved = _snapshot(state)
-    _dihedral_finish(state, movable, LAST_RESORT_RHO, flips=False)
-    if (state.qualities("dihedral") < DIHEDRAL_REPAIR).any():
-        _restore(state, saved)
-
-
-def _dihedral_finish(
-    state: _State,
-    movable: BoolArray,
-    rho_guard: float = DIHEDRAL_FINISH_RHO,
-    *,
-    flips: bool = True,
-) -> None:
-    """Raise the dihedral angles still below 30 degrees (``DIHEDRAL_REPAIR``).
-
-    The dihedral sine of their free vertices' stars is maximised with the radius
-    ratio guarded at ``rho_guard`` (where it was higher): the combined measure of
-    the earlier repairs stops where a star's worst radius ratio, not the angle,
-    is its minimum.  With ``flips``, flips first, maximising ``min_sine_rho``
-    (the sine, unless the radius ratio falls below about 0.45).
-    """
-    target = DIHEDRAL_REPAIR
-    for _ in range(2):
-        bad = state.qualities("dihedral") < target
-        if not bad.any():
-            return
-        if flips:
-            state.flipped(
-                flip_to_quality(
-                    state.points,
-                    state.tets,
-                    state.locked,
-                    neighbors=state.neighbors,
-                    metric="min_sine_rho",
-                    candidate_mask=bad,
-                )
-            )
-        q = state.qualities("dihedral")
-        bad = q < target
-        vs = _worst_first(state.tets, q, bad, movable)
-        if len(vs) == 0:
-            return
-        state.points = optimize_vertices(
-            state.points,
-            state.tets,
-            vs,
-            metric="dihedral",
-            guard="radius_ratio",
-            guard_floor=rho_guard,
-            slide=state.slide,
-        ).points
-
-
-def _polish_round(
-    state: _State, movable: BoolArray, opts: ImproveOptions, last_flips: int
-) -> int:
-    """Raise each star's total quality, then flip for the mean, under floors.
-
-    The flip pass is skipped when the last round's flipped fewer than
-    ``POLISH_FLIP_SKIP`` of the tets: after the first round it finds a few dozen
-    flips in 50k tets and costs a whole pass.  Returns the flips made.
-    """
-    flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
-    q = state.qualities(opt_metric)
-    star_min = vertex_min(state.tets, q, np.ones(len(q), np.bool_), len(state.points))
-    vs = np.flatnonzero(movable & (star_min < opts.polish_below))
-    floor = max(float(q.min()), opts.worst_floor)
-    # the moves make no dihedral angle worse than 30 degrees (or the worst there
-    # is, if higher); the flips none worse than the worst there is: where the
-    # repairs left angles below 30 degrees (locked slivers), a 30-degree veto on
-    # every new tet cost real meshes up to 0.008 of mean (dinosaur_polyfem)
-    smallest = float(state.qualities("dihedral").min())
-    dihedral_floor = max(smallest, DIHEDRAL_REPAIR)
-    res = smooth_mean_quality(
-        state.points,
-        state.tets,
-        vs,
-        metric=opt_metric,
-        max_steps=POLISH_STEPS,
-        floor=floor,
-        guard="dihedral",
-        guard_floor=dihedral_floor,
-        slide=state.slide,
-    )
-    state.points = res.points
-    if last_flips < POLISH_FLIP_SKIP * len(state.tets):
-        return 0
-    # flips that raise the mean (a min-objective flip can lower it: 2-3 flips
-    # add tets), never below the floors
-    return state.flipped(
-        flip_to_quality(
-            state.points,
-            state.tets,
-            state.locked,
-            neighbors=state.neighbors,
-            metric=flip_metric,
-            objective="sum",
-            floor=floor,
-            skip_above=POLISH_FLIP_START_BELOW
-            if flip_metric == "radius_ratio"
-            else None,
-            guard_metric="min_sine",
-            guard_floor=smallest,
-        )
-    )
 
 
 def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
@@ -948,14 +555,14 @@ def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
     return int(inverted), int(flat)
 
 
-def _final_ok(state: _State, n_locked: int, n_flat: int, in_min: float) -> bool:
+def _final_ok(state: State, n_locked: int, n_flat: int, in_min: float) -> bool:
     """Whether a polished state may be returned: valid, worst tet >= the input's."""
     return not _cheap_check(state, n_locked, n_flat) and (
         float(state.qualities("radius_ratio").min()) >= in_min
     )
 
 
-def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:
+def _cheap_check(state: State, n_locked: int, n_flat: int) -> str:
     """The per-cycle check: no inverted tet, no new flat tet, every locked face kept.
 
     Flat tets of the input that the constraints keep (e.g. two of their faces on
@@ -969,27 +576,6 @@ def _cheap_check(state: _State, n_locked: int, n_flat: int) -> str:
     if int(state.locked.sum()) != n_locked:
         return f"locked faces changed: {n_locked} -> {int(state.locked.sum())}"
     return ""
-
-
-def _snapshot(state: _State) -> _State:
-    """A saved state: it shares the arrays, which are only ever replaced, never
-    changed in place (every engine function returns new ones), and their measured
-    qualities (445k tets: 0.2 s of copies and a dozen re-measures saved)."""
-    return _State(
-        state.points,
-        state.tets,
-        state.locked,
-        state.neighbors,
-        state.parent,
-        _measured=dict(state._measured),
-    )
-
-
-def _restore(state: _State, saved: _State) -> None:
-    state.points, state.tets = saved.points, saved.tets
-    state.locked, state.neighbors = saved.locked, saved.neighbors
-    state.parent = saved.parent
-    state._measured.update(saved._measured)
 
 
 def _rank(in_min: float, rho_min: float, rho_mean: float) -> tuple[int, float]:

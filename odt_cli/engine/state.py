@@ -1,0 +1,130 @@
+"""The working state of a run: its arrays and what travels with them.
+
+:class:`State` holds the mesh a run works on (points, tets, locks, neighbours,
+parents, the slide constraints and the target sizes); :class:`WorkOrder` is the
+vertex and tet numbering a run works in (:func:`topology.locality_order`) and
+back; :func:`snapshot` and :func:`restore` save and roll back a state (the
+arrays are shared: they are only ever replaced, never changed in place).
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from .kernels import METRIC_IDS, tet_qualities
+from .mesh import TetMesh
+from .optimize import SlideConstraints
+from .topology import locality_order
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+# Comparisons of a mesh's worst radius ratio with the input's allow this slack.
+MIN_SLACK = 1e-12
+
+
+@dataclass
+class State:
+    """The working mesh of a run: arrays plus the locks and parents carried along."""
+
+    points: FloatArray
+    tets: IndexArray
+    locked: BoolArray
+    neighbors: IndexArray
+    parent: IndexArray  # into the tets of the input mesh
+    slide: SlideConstraints | None = None
+    # target size per working vertex (None: the paper's uniform formula (5)),
+    # and the controller's correction of the density's sizes (see _cycle)
+    sizes: FloatArray | None = None
+    size_gain: FloatArray | None = None
+    # metric -> (points, tets it was measured on, qualities); the arrays are only
+    # ever replaced, never changed in place, so identity tells a fresh value
+    _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
+        default_factory=dict, repr=False
+    )
+
+    def qualities(self, metric: str) -> FloatArray:
+        """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names).
+
+        Read-only, and measured once per state of the arrays.
+        """
+        hit = self._measured.get(metric)
+        if hit is not None and hit[0]() is self.points and hit[1]() is self.tets:
+            return hit[2]
+        q = tet_qualities(self.points, self.tets, METRIC_IDS[metric])
+        q.flags.writeable = False
+        self._measured[metric] = (weakref.ref(self.points), weakref.ref(self.tets), q)
+        return q
+
+    def flipped(self, result: object) -> int:
+        self.tets = result.tets  # type: ignore[attr-defined]
+        self.locked = result.locked  # type: ignore[attr-defined]
+        self.neighbors = result.neighbors  # type: ignore[attr-defined]
+        self.parent = self.parent[result.parent]  # type: ignore[attr-defined]
+        return int(result.n_flips)  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True)
+class WorkOrder:
+    """The numbering a run works in (:func:`topology.locality_order`), and back.
+
+    The input's point numbering is restored on output; tets come out sorted by
+    the input tet they inherit from, so untouched tets keep their input order.
+    """
+
+    perm: IndexArray  # old index of each working point
+    tet_order: IndexArray  # old index of each working tet
+
+    @classmethod
+    def of(cls, mesh: TetMesh) -> WorkOrder:
+        perm, tet_order = locality_order(mesh.points, mesh.tets)
+        return cls(perm, tet_order)
+
+    def state(self, mesh: TetMesh, slide: SlideConstraints | None) -> State:
+        inv = np.empty_like(self.perm)
+        inv[self.perm] = np.arange(len(self.perm))
+        tet_inv = np.empty_like(self.tet_order)
+        tet_inv[self.tet_order] = np.arange(len(self.tet_order))
+        nbr = mesh.neighbors[self.tet_order]
+        return State(
+            points=mesh.points[self.perm],
+            tets=inv[mesh.tets[self.tet_order]],
+            locked=mesh.locked_faces[self.tet_order],
+            neighbors=np.where(nbr >= 0, tet_inv[np.maximum(nbr, 0)], -1),
+            parent=self.tet_order.copy(),
+            slide=slide,
+        )
+
+    def mesh(self, mesh: TetMesh, state: State) -> TetMesh:
+        points = np.empty_like(state.points)
+        points[self.perm] = state.points
+        by_parent = np.argsort(state.parent, kind="stable")
+        return mesh.with_points(points).with_tets(
+            self.perm[state.tets[by_parent]], state.parent[by_parent]
+        )
+
+
+def snapshot(state: State) -> State:
+    """A saved state: it shares the arrays, which are only ever replaced, never
+    changed in place (every engine function returns new ones), and their measured
+    qualities (445k tets: 0.2 s of copies and a dozen re-measures saved)."""
+    return State(
+        state.points,
+        state.tets,
+        state.locked,
+        state.neighbors,
+        state.parent,
+        _measured=dict(state._measured),
+    )
+
+
+def restore(state: State, saved: State) -> None:
+    state.points, state.tets = saved.points, saved.tets
+    state.locked, state.neighbors = saved.locked, saved.neighbors
+    state.parent = saved.parent
+    state._measured.update(saved._measured)
