@@ -271,7 +271,8 @@ def summarize_arrays(
     edges = unique_edges(tets)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
     per_vertex = vertex_sizes(points, edges)
-    per_vertex = per_vertex[np.isfinite(per_vertex)]  # vertices in no tet
+    # vertices in no tet, or only at coincident points: no size to speak of
+    per_vertex = per_vertex[np.isfinite(per_vertex) & (per_vertex > 0)]
     p5, p95 = np.quantile(per_vertex, [0.05, 0.95]) if len(per_vertex) else (1, 1)
     dih_min, dih_max, mr = meas[:, 2], meas[:, 3], meas[:, 4]
     hist, _ = np.histogram(rho, bins=HISTOGRAM_EDGES)
@@ -300,7 +301,7 @@ def summarize_arrays(
         edge_length_min=float(lengths.min()) if len(lengths) else 0.0,
         edge_length_median=float(np.median(lengths)) if len(lengths) else 0.0,
         edge_length_max=float(lengths.max()) if len(lengths) else 0.0,
-        size_spread=float(p95 / p5) if p5 > 0 else float("inf"),
+        size_spread=float(p95 / p5),  # p5 > 0: finite, valid JSON
     )
 
 
