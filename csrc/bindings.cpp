@@ -18,6 +18,7 @@
 #include "measures.hpp"
 #include "optimize.hpp"
 #include "polish.hpp"
+#include "sizes.hpp"
 #include "stars.hpp"
 #include "removal.hpp"
 #include "sweep.hpp"
@@ -765,6 +766,42 @@ void bind_sweep(nb::module_& m) {
       "minimiser.");
 }
 
+// --------------------------------------------------------------------- sizes
+void bind_sizes(nb::module_& m) {
+  m.def(
+      "star_sizes",
+      [](const PointsIn& points, const TetsIn& tets) {
+        const auto n = static_cast<index_t>(points.shape(0));
+        for (index_t i = 0; i < 4 * static_cast<index_t>(tets.shape(0)); ++i)
+          require(0 <= tets.data()[i] && tets.data()[i] < n, "star_sizes: tet index out of range");
+        auto [out, view] = new_vec<double>(n);
+        {
+          nb::gil_scoped_release release;
+          odt::star_sizes(points_view(points), tets_view(tets), view);
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"),
+      "Edge of the regular tet of each vertex's mean tet volume (NaN: in no tet).");
+  m.def(
+      "smooth_over_tets",
+      [](const In<double, nb::ndim<1>>& sizes, const TetsIn& tets, int rounds) {
+        const auto n = static_cast<index_t>(sizes.shape(0));
+        for (index_t i = 0; i < 4 * static_cast<index_t>(tets.shape(0)); ++i)
+          require(0 <= tets.data()[i] && tets.data()[i] < n,
+                  "smooth_over_tets: tet index out of range");
+        require(rounds >= 0, "smooth_over_tets: rounds must be >= 0");
+        auto [out, view] = new_vec<double>(n);
+        {
+          nb::gil_scoped_release release;
+          odt::smooth_over_tets(vec_view(sizes), tets_view(tets), rounds, view);
+        }
+        return out;
+      },
+      nb::arg("sizes"), nb::arg("tets"), nb::arg("rounds"),
+      "Rounds of averaging log h over the vertices of each vertex's tets.");
+}
+
 }  // namespace
 
 NB_MODULE(_core, m) {
@@ -774,5 +811,6 @@ NB_MODULE(_core, m) {
   bind_stars(m);
   bind_flips(m);
   bind_sweep(m);
+  bind_sizes(m);
   bind_fallback(m);
 }

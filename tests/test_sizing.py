@@ -151,6 +151,47 @@ def test_star_sizes_of_a_regular_tet_are_its_edge():
     np.testing.assert_allclose(star_sizes(points, np.array([[0, 1, 2, 3]])), s)
 
 
+def numpy_star_sizes(points, tets):
+    """Reference: |a . (b x c)| / 6 per tet, averaged per vertex by bincount."""
+    tp = points[tets]
+    vol = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])) / 6.0
+    n = len(points)
+    total = np.bincount(tets.ravel(), weights=np.repeat(vol, 4), minlength=n)
+    count = np.bincount(tets.ravel(), minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.cbrt(6.0 * np.sqrt(2.0) * total / count)
+
+
+def numpy_smooth_over_tets(sizes, tets, rounds):
+    """Reference: the mean of log h per tet, then per vertex over its tets."""
+    n = len(sizes)
+    count = np.bincount(tets.ravel(), minlength=n).astype(np.float64)
+    log_h = np.log(sizes)
+    for _ in range(rounds):
+        per_tet = log_h[tets].mean(axis=1)
+        total = np.bincount(tets.ravel(), weights=np.repeat(per_tet, 4), minlength=n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            log_h = np.where(count > 0, total / count, log_h)
+    return np.exp(log_h)
+
+
+def test_compiled_sizes_match_numpy():
+    mesh = TetMesh.from_arrays(*random_cube(400, seed=2))
+    h = star_sizes(mesh.points, mesh.tets)
+    np.testing.assert_allclose(h, numpy_star_sizes(mesh.points, mesh.tets), rtol=1e-12)
+    for rounds in (0, 1, 3):
+        np.testing.assert_allclose(
+            smooth_over_tets(h, mesh.tets, rounds),
+            numpy_smooth_over_tets(h, mesh.tets, rounds),
+            rtol=1e-12,
+        )
+    # a vertex in no tet: no size, and smoothing leaves it alone
+    pts = np.vstack([mesh.points, [[5.0, 5.0, 5.0]]])
+    assert np.isnan(star_sizes(pts, mesh.tets)[-1])
+    out = smooth_over_tets(np.append(h, 2.0), mesh.tets, 2)
+    assert out[-1] == pytest.approx(2.0)
+
+
 def test_check_sizes_errors():
     with pytest.raises(SizeFieldError, match="one size per vertex"):
         check_sizes(np.ones(3), 4, "h")

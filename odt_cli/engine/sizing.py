@@ -36,7 +36,10 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import OdtError
+from . import core
 from .topology import unique_edges
+
+_core = core.load()
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -85,16 +88,13 @@ def star_sizes(points: FloatArray, tets: IndexArray) -> FloatArray:
 
     A measure of vertex density (the vertices per unit volume go as ``h^-3``)
     that, unlike edge lengths, does not shrink when the same vertices form
-    better-shaped tets.
+    better-shaped tets.  NaN for a vertex in no tet.  Compiled
+    (``csrc/sizes.cpp``): it runs every cycle.
     """
-    tp = points[tets]
-    vol = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])) / 6.0
-    n = len(points)
-    total = np.bincount(tets.ravel(), weights=np.repeat(vol, 4), minlength=n)
-    count = np.bincount(tets.ravel(), minlength=n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = total / count
-    return np.asarray(np.cbrt(6.0 * np.sqrt(2.0) * mean), dtype=np.float64)
+    return _core.star_sizes(  # type: ignore[no-any-return]
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+    )
 
 
 def smooth_over_tets(
@@ -104,17 +104,13 @@ def smooth_over_tets(
 
     A vertex and its neighbours, weighted by the tets they share; geometric
     means keep a grading that is linear in ``log h`` exactly in the interior
-    and damp vertex-to-vertex noise.  Cheap enough to run every cycle.
+    and damp vertex-to-vertex noise.  Compiled (``csrc/sizes.cpp``).
     """
-    n = len(sizes)
-    count = np.bincount(tets.ravel(), minlength=n).astype(np.float64)
-    log_h = np.log(np.maximum(sizes, np.finfo(np.float64).tiny))
-    for _ in range(rounds):
-        per_tet = log_h[tets].mean(axis=1)
-        total = np.bincount(tets.ravel(), weights=np.repeat(per_tet, 4), minlength=n)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            log_h = np.where(count > 0, total / count, log_h)
-    return np.asarray(np.exp(log_h), dtype=np.float64)
+    return _core.smooth_over_tets(  # type: ignore[no-any-return]
+        np.ascontiguousarray(sizes, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+        int(rounds),
+    )
 
 
 def input_sizes(
