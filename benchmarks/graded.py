@@ -35,9 +35,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from feature import Feature  # noqa: E402
-
 import make_meshes  # noqa: E402
+from feature import Feature  # noqa: E402
 
 # --small multiplies every element size by this (about 5x fewer tetrahedra);
 # the geometry, the feature and the fine-zone radius stay.

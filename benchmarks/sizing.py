@@ -140,9 +140,7 @@ def bin_counts(distances: FloatArray, edges: FloatArray) -> NDArray[np.int64]:
     return np.bincount(idx[ok], minlength=len(edges) - 1).astype(np.int64)
 
 
-def size_ratios(
-    before: NDArray[np.integer], after: NDArray[np.integer]
-) -> FloatArray:
+def size_ratios(before: NDArray[np.integer], after: NDArray[np.integer]) -> FloatArray:
     """Size after / before per bin, ``(n_before / n_after) ** (1/3)``.
 
     The bins' volumes do not change, so the vertex density ratio gives the
@@ -479,9 +477,7 @@ def markdown(
         for r in done:
             if r["mesh"] == ref.name:
                 cells = [_fmt(x) for x in r["ratios"]] + pad
-                lines.append(
-                    f"| | {LABELS[r['run']]} | " + " | ".join(cells) + " |"
-                )
+                lines.append(f"| | {LABELS[r['run']]} | " + " | ".join(cells) + " |")
     if drift:
         lines += [
             "",

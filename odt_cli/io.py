@@ -720,7 +720,11 @@ def _read_sol(path: Path) -> npt.NDArray[np.float64]:
             )
         values = np.array(tokens[i + 4 : i + 4 + n], dtype=np.float64)
     except (IndexError, ValueError) as err:
-        raise MeshReadError(f"{path}: malformed SolAtVertices section ({err})") from None
+        raise MeshReadError(
+            f"{path}: malformed SolAtVertices section ({err})"
+        ) from None
     if len(values) != n:
-        raise MeshReadError(f"{path}: SolAtVertices lists {n} values, found {len(values)}")
+        raise MeshReadError(
+            f"{path}: SolAtVertices lists {n} values, found {len(values)}"
+        )
     return values

@@ -34,7 +34,7 @@ random_tets = arrays(
 )
 
 
-def numpy_unique_edges(tets: IndexArray) -> IndexArray:
+def numpy_unique_edges(tets: np.ndarray) -> np.ndarray:
     """Every edge once, lower index first, by one numpy sort (the reference)."""
     t = np.asarray(tets, dtype=np.int64)
     a = t[:, [0, 0, 0, 1, 1, 2]].ravel()
@@ -43,7 +43,6 @@ def numpy_unique_edges(tets: IndexArray) -> IndexArray:
     n = int(hi.max()) + 1 if len(hi) else 1
     keys = np.unique(lo * n + hi)  # one int64 sort, far cheaper than axis=0
     return np.stack([keys // n, keys % n], axis=1)
-
 
 
 def as_mesh(tet_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

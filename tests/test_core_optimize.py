@@ -274,7 +274,7 @@ def test_thread_count_does_not_change_the_result():
             runs.append(out)
     finally:
         core.set_threads(None)
-    for one, two in zip(*runs):
+    for one, two in zip(*runs, strict=True):
         assert np.array_equal(one, two)
         assert not np.array_equal(one, mesh.points)
 

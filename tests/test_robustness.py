@@ -64,9 +64,7 @@ PROGRESS_LINE = re.compile(
 def assert_one_error_line(stderr: str, fragment: str = "") -> str:
     """One ``Error:`` line, no traceback; progress lines of stages that finished
     before the failure may precede it."""
-    lines = [
-        x for x in stderr.splitlines() if x.strip() and not PROGRESS_LINE.match(x)
-    ]
+    lines = [x for x in stderr.splitlines() if x.strip() and not PROGRESS_LINE.match(x)]
     assert len(lines) == 1, stderr
     assert lines[0].startswith("Error: "), stderr
     assert "Traceback" not in stderr

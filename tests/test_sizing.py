@@ -17,10 +17,9 @@ from odt_cli.engine.sizing import (
     smooth_over_tets,
     star_sizes,
     tet_density,
-    unique_edges,
     vertex_sizes,
 )
-from odt_cli.engine.topology import vertex_tets
+from odt_cli.engine.topology import unique_edges, vertex_tets
 
 from .conftest import oriented, random_cube
 
@@ -219,7 +218,6 @@ def graded_cube(n_side: int = 11, seed: int = 0) -> TetMesh:
     rng = np.random.default_rng(seed)
     g = np.linspace(0.0, 1.0, n_side)
     pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    inner = ((pts > 0) & (pts < 1)).all(axis=1)
     jitter = rng.uniform(-0.3, 0.3, pts.shape) / (n_side - 1)
     on_face = (pts == 0) | (pts == 1)
     pts = np.where(on_face, pts, pts + jitter)  # faces stay flat

@@ -16,7 +16,7 @@ import os
 import sys
 from types import ModuleType
 
-from ..errors import CoreMissingError
+from odt_cli.errors import CoreMissingError
 
 _threads: int | None = None
 

@@ -217,6 +217,7 @@ class QualitySummary:
 
 HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 
+
 def tet_measure_columns(points: FloatArray, tets: npt.NDArray[np.int64]) -> FloatArray:
     """(m, 6) per-tet figures in the columns of ``kernels.MEASURE_COLUMNS``.
 

@@ -35,9 +35,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import OdtError
+from odt_cli.errors import OdtError
+
 from . import core
-from .topology import unique_edges
 
 _core = core.load()
 
