@@ -14,6 +14,7 @@ writes files; :mod:`odt_cli.io` does (``read_mesh``, ``write_mesh``).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ def improve(
     options: Any = None,
     *,
     edge_length: float | None = None,
+    embedded: str = "keep",
     **option_kwargs: Any,
 ) -> Any:
     """Improve a tetrahedral mesh; return the improved mesh, of the same kind.
@@ -46,6 +48,11 @@ def improve(
         :class:`~odt_cli.engine.improve.ImproveOptions`).
     edge_length : float, optional
         Target edge length when ``mesh`` is a surface (see :func:`generate`).
+    embedded : {"keep", "ignore"}
+        What the triangles ``mesh`` lists inside the volume are: faces that stay
+        (``"keep"``), or nothing (``"ignore"``: only the boundary and the
+        material interfaces stay, and those triangles are left out of the
+        result).  See ``TetMesh.with_embedded``.
 
     Returns
     -------
@@ -59,6 +66,12 @@ def improve(
     ------
     InvalidMeshError, MeshReadError
         Not a valid tet mesh (or not a closed surface).
+
+    Warns
+    -----
+    UserWarning
+        With each note of the run (``ImproveResult.notes``), for instance when
+        listed interior triangles hold most of the bad tets.
 
     Examples
     --------
@@ -77,7 +90,9 @@ def improve(
         tet_mesh = _generate_tets(mesh, edge_length=edge_length)
     else:
         tet_mesh = as_tetmesh(mesh)
-    result = run_improve(tet_mesh, options)
+    result = run_improve(tet_mesh.with_embedded(embedded), options)
+    for note in result.notes.values():
+        warnings.warn(note, UserWarning, stacklevel=2)
     if kind == "tetmesh":
         return result.mesh
     return _export(result.mesh, kind, with_quality=True)

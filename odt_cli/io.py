@@ -36,7 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import fastio
-from .engine.mesh import CellBlock, TetMesh
+from .engine.mesh import EMBEDDED_CHOICES, CellBlock, TetMesh
 from .errors import InvalidMeshError, MeshReadError, MeshWriteError
 
 logger = logging.getLogger(__name__)
@@ -211,14 +211,22 @@ def _read_fast(path: Path, file_format: str) -> fastio.RawMesh | None:
         return None
 
 
-def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
+def read_mesh(path: str | os.PathLike[str], *, embedded: str = "keep") -> TetMesh:
     """Read a tetrahedral mesh file into a :class:`TetMesh`.
 
     The format comes from the suffix (see ``FORMATS``).  Tets are re-oriented to
     positive volume; every per-tet cell-data array is kept by name; integer arrays
     with few distinct values (``gmsh:physical``, ``medit:ref``, ``mat_id``, ...)
     define regions whose interfaces stay fixed; triangles in the file become
-    embedded faces that stay fixed too; other cells are carried unchanged.
+    embedded faces that stay fixed too (with ``embedded="ignore"`` only those on
+    the boundary or an interface, see ``TetMesh.with_embedded``); other cells are
+    carried unchanged.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    embedded : {"keep", "ignore"}
+        What the listed triangles inside the volume are: constraints, or nothing.
 
     Raises
     ------
@@ -229,9 +237,13 @@ def read_mesh(path: str | os.PathLike[str]) -> TetMesh:
         The file parses but is not a valid mesh (see ``TetMesh.from_arrays``).
     """
     p = Path(path)
+    if embedded not in EMBEDDED_CHOICES:
+        raise ValueError(
+            f"embedded must be one of {', '.join(EMBEDDED_CHOICES)}, got {embedded!r}"
+        )
     raw = _read_raw(p, mesh_format(p))
     try:
-        return _from_meshio(raw)
+        return _from_meshio(raw).with_embedded(embedded)
     except InvalidMeshError as err:
         raise InvalidMeshError(f"{p}: {err}") from None
     except MeshReadError as err:

@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 SCHEMA = 2  # 2: improve reports gained boundary_shift
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
 
 
 def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, Any]:
@@ -238,18 +239,209 @@ def histogram_png(
     after: Mapping[str, Sequence[int]] | None,
     title: str,
 ) -> bytes:
-    """Draw the rho and dihedral histograms, before and after, as PNG bytes.
+    """The histograms of :func:`quality_plot` alone, as PNG bytes."""
+    return quality_plot(before, after, title)
 
-    Uses matplotlib's Agg backend (no display needed); import errors propagate
-    so the caller can point to ``pip install "odt[plot]"``.
+
+# The cut's title counts the tets below this radius ratio (the "bad" tets of
+# the run's report, engine.improve.BAD_RHO).
+CUT_BAD_RHO = 0.1
+
+# --plot writes the format its suffix names; matplotlib's name of each
+PLOT_FORMATS = {
+    ".png": "png",
+    ".jpg": "jpeg",
+    ".jpeg": "jpeg",
+    ".pdf": "pdf",
+    ".svg": "svg",
+}
+
+
+def plot_format(path: str | Path) -> str:
+    """The matplotlib format of a ``--plot`` file, from its suffix.
+
+    Raises
+    ------
+    UsageError
+        Any other suffix (one line naming the valid ones).
+    """
+    from .errors import UsageError
+
+    suffix = Path(path).suffix.lower()
+    if suffix not in PLOT_FORMATS:
+        raise UsageError(
+            f"{path}: cannot draw a plot as {suffix or 'a file without a suffix'!r}; "
+            f"name it .png, .jpg, .pdf or .svg"
+        )
+    return PLOT_FORMATS[suffix]
+
+
+def mid_plane_cut(
+    points: FloatArray,
+    tets: IntArray,
+    *,
+    axis: int,
+    offset: float,
+) -> tuple[FloatArray, IntArray]:
+    """Cut the tets by the plane ``x[axis] == offset``, as triangles.
+
+    Each tet the plane crosses contributes its cross-section: a triangle where
+    one corner is on the other side of the three, a quadrilateral (two
+    triangles) where two are.  A corner exactly on the plane counts as on the
+    ``>=`` side, so a face lying in the plane is drawn once, by the tet below it.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) int64
+    axis : {0, 1, 2}
+        The plane's normal.
+    offset : float
+
+    Returns
+    -------
+    triangles : (k, 3, 3) float64
+        Corners of the cross-section triangles (``[..., axis] == offset`` up to
+        round-off).
+    tet_idx : (k,) int64
+        The tet each triangle is a section of.
+    """
+    tet_points = points[tets]
+    side = tet_points[:, :, axis] - offset
+    below = side < 0
+    n_below = below.sum(axis=1)
+    parts_t: list[IntArray] = []
+    parts_tri: list[FloatArray] = []
+
+    def crossing(t: IntArray, i: IntArray, j: IntArray) -> FloatArray:
+        # the edge i-j crosses the plane: its sides differ, so s_i != s_j
+        si, sj = side[t, i], side[t, j]
+        w = (si / (si - sj))[:, None]
+        return tet_points[t, i] + w * (tet_points[t, j] - tet_points[t, i])
+
+    # one corner alone on its side: the section is a triangle
+    lone_t = np.nonzero((n_below == 1) | (n_below == 3))[0]
+    if len(lone_t):
+        minority = np.where(n_below[lone_t, None] == 1, below[lone_t], ~below[lone_t])
+        order = np.argsort(~minority, axis=1, kind="stable")  # the lone corner first
+        lone = order[:, 0]
+        corners = [crossing(lone_t, lone, order[:, c]) for c in (1, 2, 3)]
+        parts_t.append(lone_t)
+        parts_tri.append(np.stack(corners, axis=1))
+    # two and two: a quadrilateral a-c, a-d, b-d, b-c (a, b below; c, d not),
+    # whose sides lie on the faces acd, abd, bcd, abc; split along ac-bd
+    quad_t = np.nonzero(n_below == 2)[0]
+    if len(quad_t):
+        order = np.argsort(~below[quad_t], axis=1, kind="stable")
+        a, b, c, d = order.T
+        ac, ad = crossing(quad_t, a, c), crossing(quad_t, a, d)
+        bd, bc = crossing(quad_t, b, d), crossing(quad_t, b, c)
+        parts_t += [quad_t, quad_t]
+        parts_tri += [np.stack([ac, ad, bd], axis=1), np.stack([ac, bd, bc], axis=1)]
+    if not parts_t:
+        return np.zeros((0, 3, 3)), np.zeros(0, dtype=np.int64)
+    return np.concatenate(parts_tri), np.concatenate(parts_t).astype(np.int64)
+
+
+def quality_cut(
+    points: FloatArray,
+    tets: npt.NDArray[np.int64],
+    *,
+    axis: int | None = None,
+    offset: float | None = None,
+) -> dict[str, Any]:
+    """The mid-plane cut of a mesh, coloured by radius ratio, ready to draw.
+
+    By default the plane is normal to the bounding box's shortest side, through
+    its middle (a plate is cut through its face, a long part along its length);
+    pass the ``axis`` and ``offset`` of another cut to draw the same plane.
+
+    Returns
+    -------
+    dict
+        ``axis`` and ``offset`` of the plane, ``triangles`` ((k, 3, 2) float32:
+        the section triangles in the plane's two other coordinates, ``uv_axes``)
+        and ``rho`` ((k,) float32: the radius ratio of each one's tet), and
+        ``tets`` and ``below`` (how many tets the plane crosses, and how many of
+        them are below ``CUT_BAD_RHO``).  Plain arrays and numbers: it travels
+        between processes.
+    """
+    used = points[np.unique(tets)]
+    lo, hi = used.min(axis=0), used.max(axis=0)
+    if axis is None:
+        axis = int(np.argmin(hi - lo))
+    if offset is None:
+        offset = float(0.5 * (lo[axis] + hi[axis]))
+    triangles, tet_idx = mid_plane_cut(points, tets, axis=axis, offset=offset)
+    uv = [i for i in range(3) if i != axis]
+    crossed, first = np.unique(tet_idx, return_inverse=True)
+    crossed_rho = radius_ratios(points[tets[crossed]]) if len(crossed) else np.zeros(0)
+    return {
+        "axis": axis,
+        "offset": offset,
+        "uv_axes": uv,
+        "triangles": triangles[:, :, uv].astype(np.float32),
+        "rho": crossed_rho[first.reshape(-1)].astype(np.float32),
+        "tets": len(crossed),
+        "below": int(np.count_nonzero(crossed_rho < CUT_BAD_RHO)),
+    }
+
+
+def quality_plot(
+    before: Mapping[str, Sequence[int]],
+    after: Mapping[str, Sequence[int]] | None,
+    title: str,
+    *,
+    cuts: Sequence[tuple[str, Mapping[str, Any]]] = (),
+    file_format: str = "png",
+) -> bytes:
+    """Draw the rho and dihedral histograms, before and after, and mesh cuts.
+
+    Parameters
+    ----------
+    before, after : mapping
+        :func:`quality_histograms` results (``after`` may be ``None``).
+    title : str
+    cuts : sequence of (label, :func:`quality_cut` result)
+        Drawn side by side under the histograms, on one colour scale.
+    file_format : {"png", "jpeg", "pdf", "svg"}
+        See :func:`plot_format`.
+
+    Returns
+    -------
+    bytes
+        The file's content.  Uses matplotlib's Agg backend (no display needed);
+        import errors propagate so the caller can say how to install it.
     """
     import io
 
     # Figure() needs no pyplot and no display: the Agg canvas is implied
     from matplotlib.figure import Figure  # noqa: TID251 - the one module that may
 
-    fig = Figure(figsize=(10, 4), layout="constrained")
-    ax_rho, ax_dih = fig.subplots(1, 2)
+    rows = 2 if cuts else 1
+    fig = Figure(figsize=(10, 4 * rows + (0.5 if cuts else 0)), layout="constrained")
+    grid = fig.add_gridspec(rows, max(len(cuts), 2), height_ratios=[1, 1.3][:rows])
+    ax_rho = fig.add_subplot(grid[0, 0])
+    ax_dih = fig.add_subplot(grid[0, -1])
+    _draw_histograms(ax_rho, ax_dih, before, after)
+    if cuts:
+        mappable = None
+        axes = [fig.add_subplot(grid[1, i]) for i in range(len(cuts))]
+        for ax, (label, cut) in zip(axes, cuts, strict=True):
+            mappable = _draw_cut(ax, label, cut)
+        fig.colorbar(mappable, ax=axes, label="radius ratio of the cut tets")
+    fig.suptitle(title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=file_format, dpi=100, **_reproducible(file_format))
+    return buf.getvalue()
+
+
+def _draw_histograms(
+    ax_rho: Any,
+    ax_dih: Any,
+    before: Mapping[str, Sequence[int]],
+    after: Mapping[str, Sequence[int]] | None,
+) -> None:
     series = [("before", before, "#999999")]
     if after is not None:
         series.append(("after", after, "#1f77b4"))
@@ -276,10 +468,52 @@ def histogram_png(
     ax_dih.set_yscale("symlog", linthresh=10)
     ax_dih.axvline(np.degrees(np.arccos(1 / 3)), color="k", linewidth=0.5)
     ax_rho.legend(loc="upper left")
-    fig.suptitle(title)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    return buf.getvalue()
+
+
+def _draw_cut(ax: Any, label: str, cut: Mapping[str, Any]) -> Any:
+    """Draw one :func:`quality_cut`; return the collection (for the colour bar)."""
+    from matplotlib.collections import PolyCollection  # noqa: TID251
+
+    triangles = np.asarray(cut["triangles"], dtype=np.float64)
+    rho = np.asarray(cut["rho"], dtype=np.float64)
+    # worst on top: a sliver's thin section is not hidden under its neighbours
+    order = np.argsort(-rho, kind="stable")
+    polys = PolyCollection(
+        triangles[order],
+        array=rho[order],
+        cmap="RdYlGn",
+        edgecolors=(0.2, 0.2, 0.2, 0.35),
+        linewidths=0.15,
+    )
+    polys.set_clim(0.0, 1.0)
+    ax.add_collection(polys)
+    names = "xyz"
+    u, v = cut["uv_axes"]
+    if len(triangles):
+        flat = triangles.reshape(-1, 2)
+        ax.set_xlim(flat[:, 0].min(), flat[:, 0].max())
+        ax.set_ylim(flat[:, 1].min(), flat[:, 1].max())
+    ax.set_aspect("equal")
+    ax.set_xlabel(names[u])
+    ax.set_ylabel(names[v])
+    ax.set_title(
+        f"{label}: cut {names[cut['axis']]} = {cut['offset']:.4g}, "
+        f"{cut['tets']:,} tets, {cut['below']:,} below {CUT_BAD_RHO:g}",
+        fontsize=9,
+    )
+    return polys
+
+
+def _reproducible(file_format: str) -> dict[str, Any]:
+    """savefig arguments that leave out dates and versions where the format has
+    them, so the same mesh draws the same file."""
+    if file_format == "png":
+        return {"metadata": {"Software": None}}
+    if file_format == "pdf":
+        return {"metadata": {"Creator": None, "Producer": None, "CreationDate": None}}
+    if file_format == "svg":
+        return {"metadata": {"Creator": None, "Date": None}}
+    return {}
 
 
 def improve_csv_rows(report: Mapping[str, Any]) -> list[dict[str, Any]]:

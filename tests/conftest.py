@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +13,20 @@ from scipy.spatial import Delaunay
 from odt_cli.engine.mesh import TetMesh
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "meshes"
 SAMPLES = ROOT / "sample_meshes"
+
+
+def shared_folder(environ: Mapping[str, str] = os.environ) -> Path:
+    """The folder of the real-world meshes (see their SOURCES.md).
+
+    ``ODT_SHARED_MESHES`` when it is set, else ``../shared/meshes`` beside the
+    checkout; tests that need a mesh missing there skip.
+    """
+    folder = environ.get("ODT_SHARED_MESHES", "").strip()
+    return Path(folder).expanduser() if folder else ROOT.parent / "shared" / "meshes"
+
+
+SHARED = shared_folder()
 
 
 @pytest.fixture
@@ -84,8 +98,8 @@ def two_region_mesh() -> TetMesh:
 
 
 def shared_mesh(name: str) -> Path:
-    """Path of a mesh in ../shared/meshes, skipping the test when it is absent."""
+    """Path of a mesh in ``SHARED``, skipping the test when it is absent."""
     path = SHARED / name
     if not path.exists():
-        pytest.skip(f"{path} not present")
+        pytest.skip(f"{path} not present (set ODT_SHARED_MESHES to its folder)")
     return path

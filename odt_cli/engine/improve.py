@@ -246,7 +246,10 @@ class BadTets:
     (``locked_two_faces``) without changing the boundary.  ``face_bound`` counts
     bad tets on a constrained face so poor that no apex over it reaches the
     threshold (``kernels.best_apex_radius_ratio``): while that face stays,
-    nothing can make such a tet good.
+    nothing can make such a tet good.  ``embedded`` counts bad tets held by the
+    input's list of triangles: a face or a vertex of theirs is fixed only because
+    a listed triangle inside the volume is (``TetMesh.embedded_only_faces``,
+    ``embedded_only_vertex_mask``; ``--embedded ignore`` releases them).
     """
 
     threshold: float
@@ -254,6 +257,7 @@ class BadTets:
     locked: int
     locked_two_faces: int
     face_bound: int = 0
+    embedded: int = 0
 
     def as_dict(self) -> dict[str, object]:
         """Return the ``bad`` object of the ``--json`` report."""
@@ -276,6 +280,9 @@ class ImproveResult:
     # bound on the Hausdorff distance between the input's boundary and the output's
     # (flat-facet and crease sliding keep the geometry exactly)
     boundary_shift: float = 0.0
+    # one line each on what the user can do about the result, by topic
+    # ("embedded": most bad tets are held by listed interior triangles)
+    notes: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -514,7 +521,26 @@ def improve(
         rolled_back=rolled_back,
         bad=bad,
         boundary_shift=float(shift.max()) if len(shift) else 0.0,
+        notes=result_notes(bad),
     )
+
+
+def result_notes(bad: BadTets) -> dict[str, str]:
+    """One line per thing the user could change to get a better result.
+
+    ``"embedded"``: the input's list of triangles holds more than half of the
+    bad tets (``BadTets.embedded``; Medit exporters list every face, so a file
+    can pin most of its interior this way).
+    """
+    notes = {}
+    if bad.count and 2 * bad.embedded > bad.count:
+        notes["embedded"] = (
+            f"{bad.embedded:,} of the {bad.count:,} tets below {bad.threshold:g} "
+            "are held by triangles the file lists inside the volume (kept as "
+            "fixed faces); --embedded ignore (embedded='ignore' in the API) "
+            "releases them"
+        )
+    return notes
 
 
 def bad_tets(
@@ -525,6 +551,9 @@ def bad_tets(
     bad = rho < threshold
     locked = bad & fixed_mask[mesh.tets].all(axis=1)
     two = locked & (mesh.locked_faces.sum(axis=1) >= 2)
+    held = mesh.embedded_only_faces.any(axis=1)
+    held |= mesh.embedded_only_vertex_mask[mesh.tets].any(axis=1)
+    embedded = bad & held
     t, k = np.nonzero(mesh.locked_faces & bad[:, None])
     bound = np.zeros(len(rho), dtype=bool)
     if len(t):
@@ -537,6 +566,7 @@ def bad_tets(
         locked=int(locked.sum()),
         locked_two_faces=int(two.sum()),
         face_bound=int(bound.sum()),
+        embedded=int(embedded.sum()),
     )
 
 

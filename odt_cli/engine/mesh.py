@@ -30,6 +30,9 @@ BoolArray = npt.NDArray[np.bool_]
 MAX_COORDINATE = 1e30
 MIN_EXTENT = 1e-30
 
+# What a mesh's listed triangles are (``TetMesh.with_embedded``, ``--embedded``).
+EMBEDDED_CHOICES = ("keep", "ignore")
+
 
 @dataclass(frozen=True)
 class CellBlock:
@@ -258,6 +261,53 @@ class TetMesh:
         return np.unique(topology.face_keys(self.embedded_faces, self.n_points))
 
     @cached_property
+    def embedded_only_faces(self) -> BoolArray:
+        """(m, 4) bool: faces locked only because the input lists them.
+
+        A listed triangle inside the volume between two tets of one region: the
+        constraint that ``with_embedded("ignore")`` releases (a listed boundary or
+        interface triangle is locked anyway).  Each such face is marked from both
+        of its tets.
+        """
+        mask = np.zeros(self.tets.shape, dtype=bool)
+        if len(self.embedded_keys) == 0:
+            return mask
+        nb = self.neighbors
+        t, k = np.nonzero(nb >= 0)
+        inside = self.regions[t] == self.regions[nb[t, k]]
+        t, k = t[inside], k[inside]
+        hit = _in_sorted(self._face_keys_at(t, k), self.embedded_keys)
+        mask[t[hit], k[hit]] = True
+        return mask
+
+    @cached_property
+    def embedded_only_vertex_mask(self) -> BoolArray:
+        """(n,) bool: vertices fixed only by ``embedded_only_faces`` (on one of
+        them and on no other locked face): ``with_embedded("ignore")`` frees them."""
+        only = self.embedded_only_faces
+        on_listed = self._vertices_of(only)
+        return on_listed & ~self._vertices_of(self.locked_faces & ~only)
+
+    def _vertices_of(self, face_mask: BoolArray) -> BoolArray:
+        """(n,) bool: the vertices of the local faces in ``face_mask`` (m, 4)."""
+        t, k = np.nonzero(face_mask)
+        out = np.zeros(self.n_points, dtype=bool)
+        out[self.tets[t[:, None], topology.TET_FACES[k]].reshape(-1)] = True
+        return out
+
+    def _face_keys_at(self, t: IndexArray, k: IndexArray) -> npt.NDArray[np.int64]:
+        """Keys (``topology.face_keys``) of the local faces ``k`` of tets ``t``."""
+        return topology.face_keys(
+            self.tets[t[:, None], topology.TET_FACES[k]], self.n_points
+        )
+
+    @cached_property
+    def embedded_face_count(self) -> int:
+        """Number of listed triangles inside the volume that only the listing
+        locks (see ``embedded_only_faces``)."""
+        return int(np.count_nonzero(self.embedded_only_faces)) // 2
+
+    @cached_property
     def locked_faces(self) -> BoolArray:
         """(m, 4) bool: faces that must never change (boundary, interface, embedded)."""
         return topology.locked_face_mask(
@@ -289,6 +339,51 @@ class TetMesh:
         return int(np.count_nonzero(self.regions[t] != self.regions[nb[t, k]]) // 2)
 
     # ----------------------------------------------------------------- copies
+    def with_embedded(self, embedded: str) -> TetMesh:
+        """Return the mesh with its listed triangles kept or released.
+
+        Parameters
+        ----------
+        embedded : {"keep", "ignore"}
+            ``"keep"``: every triangle the input lists stays a face (``self``).
+            ``"ignore"``: only the boundary and the material interfaces stay; the
+            listed triangles inside the volume (``embedded_only_faces``) are no
+            constraint and are left out of the carried triangle cells, since they
+            need not be faces of an improved mesh.
+
+        Raises
+        ------
+        ValueError
+            ``embedded`` is neither.
+        """
+        if embedded not in EMBEDDED_CHOICES:
+            raise ValueError(
+                f"embedded must be one of {', '.join(EMBEDDED_CHOICES)}, "
+                f"got {embedded!r}"
+            )
+        if embedded == "keep" or len(self.embedded_faces) == 0:
+            return self
+        inner = np.unique(self._face_keys_at(*np.nonzero(self.embedded_only_faces)))
+        blocks = []
+        for block in self.extra_cells:
+            if block.cell_type != "triangle" or len(inner) == 0:
+                blocks.append(block)
+                continue
+            keys = topology.face_keys(np.asarray(block.data), self.n_points)
+            keep = ~_in_sorted(keys, inner)
+            blocks.append(
+                CellBlock(
+                    block.cell_type,
+                    np.asarray(block.data)[keep],
+                    {n: np.asarray(v)[keep] for n, v in block.cell_data.items()},
+                )
+            )
+        return replace(
+            self,
+            embedded_faces=np.zeros((0, 3), dtype=np.int64),
+            extra_cells=tuple(blocks),
+        )
+
     def with_points(self, points: npt.ArrayLike) -> TetMesh:
         """Return a copy with other coordinates (same connectivity)."""
         return replace(self, points=np.array(points, dtype=np.float64))
@@ -305,6 +400,16 @@ class TetMesh:
             regions=self.regions[parent_idx],
             cell_data={k: v[parent_idx] for k, v in self.cell_data.items()},
         )
+
+
+def _in_sorted(
+    keys: npt.NDArray[np.int64], sorted_keys: npt.NDArray[np.int64]
+) -> BoolArray:
+    """Which ``keys`` are in ``sorted_keys`` (a binary search each)."""
+    if len(sorted_keys) == 0:
+        return np.zeros(len(keys), dtype=bool)
+    at = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
+    return np.asarray(sorted_keys[at] == keys)
 
 
 def _signed_volumes(points: FloatArray, tets: IndexArray) -> FloatArray:

@@ -198,7 +198,7 @@ class QualitySummary:
     odt_energy: float
     regions: int
     interface_faces: int
-    embedded_faces: int
+    embedded_faces: int  # listed triangles inside the volume, not on an interface
     free_vertices: int
     histogram: tuple[int, ...]
 
@@ -304,6 +304,6 @@ def summarize(mesh: TetMesh, *, threshold: float = 0.01) -> QualitySummary:
         boundary_faces=int(np.count_nonzero(mesh.neighbors < 0)),
         regions=len(np.unique(mesh.regions)),
         interface_faces=mesh.interface_face_count,
-        embedded_faces=len(mesh.embedded_faces),
+        embedded_faces=mesh.embedded_face_count,
         free_vertices=int(np.count_nonzero(mesh.free_vertex_mask)),
     )
