@@ -182,19 +182,22 @@ def require_plotting() -> None:
 
 
 def write_plot(path: Path, outcomes: Sequence[Outcome], title: str) -> None:
+    """Draw the histograms (pooled over a batch) and, for one mesh, its cuts."""
     from .paths import write_bytes_atomic
-    from .report import add_histograms, histogram_png
+    from .report import add_histograms, plot_format, quality_plot
 
+    drawn = [o.hist for o in outcomes if o.ok and o.hist is not None]
     before = after = None
-    for outcome in outcomes:
-        if outcome.ok and outcome.hist is not None:
-            before = add_histograms(before, outcome.hist["before"])
-            if "after" in outcome.hist:
-                after = add_histograms(after, outcome.hist["after"])
+    for hist in drawn:
+        before = add_histograms(before, hist["before"])
+        if "after" in hist:
+            after = add_histograms(after, hist["after"])
     if before is None:
         note(f"{path}: not drawn, no input succeeded")
         return
-    write_bytes_atomic(path, histogram_png(before, after, title))
+    cuts = drawn[0].get("cuts", []) if len(drawn) == 1 else []
+    image = quality_plot(before, after, title, cuts=cuts, file_format=plot_format(path))
+    write_bytes_atomic(path, image)
 
 
 def _write_report(value: str | None, text: str) -> None:
@@ -341,8 +344,11 @@ def run_batch(
             fields = STATS_CSV_FIELDS if stats else IMPROVE_CSV_FIELDS
             _write_report(reports.csv, csv_text(fields, csv_rows))
         if reports.plot is not None:
-            done = sum(o.ok for o in outcomes)
-            write_plot(reports.plot, outcomes, f"{done} meshes, pooled")
+            done = [o.src for o in outcomes if o.ok]
+            title = f"{len(done)} meshes, pooled"
+            if len(done) == 1:
+                title = Path(done[0]).name
+            write_plot(reports.plot, outcomes, title)
     except OdtError as err:
         bad_input(err)
     if quiet:

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
         "auto_envvar_prefix": opt.ENV_PREFIX,
     }
 )
-@click.version_option(__version__, prog_name="odt")
+@click.version_option(__version__, prog_name="odt", **opt.NO_ENV)
 @click.option(
     "--debug",
     is_flag=True,
@@ -87,6 +87,10 @@ def _debug(ctx: click.Context) -> bool:
     help="One CSV row per file on stdout.",
     **opt.NO_ENV,
 )
+@opt.plot(
+    "Draw the radius-ratio and dihedral histograms (pooled over the files) and, "
+    "for one file, a mid-plane cut coloured by radius ratio; needs odt[plot]."
+)
 @opt.threshold("Count tets with radius ratio below this.")
 @opt.fail_below("Exit with status 3 if some mesh's minimum radius ratio is lower.")
 @opt.jobs("Files read at once, each in its own process.")
@@ -97,6 +101,7 @@ def stats(
     meshes: tuple[Path, ...],
     as_json: bool,
     as_csv: bool,
+    plot_path: Path | None,
     threshold: float,
     fail_below: float | None,
     jobs: int,
@@ -119,14 +124,24 @@ def stats(
     from .errors import UsageError
     from .tasks import Task
 
+    reports = Reports(
+        json="-" if as_json else None, csv="-" if as_csv else None, plot=plot_path
+    )
     try:
         if as_json and as_csv:
             raise UsageError("--json and --csv cannot both write to stdout")
+        if plot_path is not None:
+            from .paths import check_reports
+
+            check_reports({"--plot": str(plot_path)}, [(m, m) for m in meshes])
+        _check_plot(reports)
         runner = Runner(jobs=jobs, scheduler=scheduler, debug=_debug(ctx))
     except OdtError as err:
         bad_input(err)
-    tasks = [Task("stats", path, threshold=threshold) for path in meshes]
-    reports = Reports(json="-" if as_json else None, csv="-" if as_csv else None)
+    tasks = [
+        Task("stats", path, threshold=threshold, histograms=plot_path is not None)
+        for path in meshes
+    ]
     outcomes = run_batch(runner, tasks, reports, quiet=False, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
@@ -165,7 +180,18 @@ def stats(
 )
 @opt.plot(
     "Draw the radius-ratio and dihedral histograms before and after (a "
-    "batch pools its inputs); needs odt[plot]."
+    "batch pools its inputs) and, for one input, a mid-plane cut coloured by "
+    "radius ratio, before and after; needs odt[plot]."
+)
+@click.option(
+    "--embedded",
+    type=click.Choice(["keep", "ignore"]),
+    default="keep",
+    show_default=True,
+    help="Triangles the file lists inside the volume: fixed faces (keep), or "
+    "nothing (ignore: only the boundary and material interfaces stay fixed, "
+    "and those triangles are left out of OUT).",
+    **opt.NO_ENV,
 )
 @opt.quiet("No progress bar and no table.")
 @click.option(
@@ -198,6 +224,7 @@ def improve(
     json_path: str | None,
     csv_path: str | None,
     plot_path: Path | None,
+    embedded: str,
     quiet: bool,
     overwrite: bool,
     fail_below: float | None,
@@ -260,6 +287,7 @@ def improve(
             envelope=envelope,
             overwrite=overwrite,
             histograms=plot_path is not None,
+            embedded=embedded,
         )
         for src, dst in pairs
     ]
@@ -281,7 +309,10 @@ def improve(
     "Write the report as JSON to PATH ('-' for stdout); a batch writes one "
     "object per input per line."
 )
-@opt.plot("Draw the radius-ratio and dihedral histograms of the tets; needs odt[plot].")
+@opt.plot(
+    "Draw the radius-ratio and dihedral histograms of the tets and, for one "
+    "surface, a mid-plane cut coloured by radius ratio; needs odt[plot]."
+)
 @opt.quiet("No table.")
 @click.pass_context
 def generate(
@@ -349,7 +380,6 @@ def _prepare(
     ------
     OdtError
     """
-    from .batch import require_plotting
     from .paths import check_reports, pairs_of
 
     pairs, batch = pairs_of(paths, out_dir, out_format, opt.format_given(ctx))
@@ -357,9 +387,25 @@ def _prepare(
     check_reports(
         {"--json": reports.json, "--csv": reports.csv, "--plot": plot}, pairs, out_dir
     )
-    if reports.plot is not None:
-        require_plotting()
+    _check_plot(reports)
     return pairs, batch
+
+
+def _check_plot(reports: Reports) -> None:
+    """Refuse a ``--plot`` that cannot be drawn, before any work.
+
+    Raises
+    ------
+    OdtError
+        The suffix names no format it writes, or matplotlib is missing.
+    """
+    if reports.plot is None:
+        return
+    from .batch import require_plotting
+    from .report import plot_format
+
+    plot_format(reports.plot)
+    require_plotting()
 
 
 def _run(

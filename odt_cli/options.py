@@ -150,7 +150,7 @@ def plot(help: str) -> Decorator:
         "plot_path",
         type=click.Path(path_type=Path, dir_okay=False),
         default=None,
-        metavar="FILE.png",
+        metavar="FILE",
         help=help,
         **NO_ENV,
     )

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from .engine.cut import CUT_BAD_RHO, quality_cut
 from .engine.quality import (
     HISTOGRAM_EDGES,
     QualitySummary,
@@ -26,7 +27,6 @@ if TYPE_CHECKING:
 SCHEMA = 2  # 2: improve reports gained boundary_shift
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 
 def stats_dict(summary: QualitySummary, file: str | None = None) -> dict[str, Any]:
@@ -234,19 +234,6 @@ def add_histograms(
     return {k: [a + b for a, b in zip(total[k], more[k], strict=True)] for k in total}
 
 
-def histogram_png(
-    before: Mapping[str, Sequence[int]],
-    after: Mapping[str, Sequence[int]] | None,
-    title: str,
-) -> bytes:
-    """The histograms of :func:`quality_plot` alone, as PNG bytes."""
-    return quality_plot(before, after, title)
-
-
-# The cut's title counts the tets below this radius ratio (the "bad" tets of
-# the run's report, engine.improve.BAD_RHO).
-CUT_BAD_RHO = 0.1
-
 # --plot writes the format its suffix names; matplotlib's name of each
 PLOT_FORMATS = {
     ".png": "png",
@@ -276,115 +263,36 @@ def plot_format(path: str | Path) -> str:
     return PLOT_FORMATS[suffix]
 
 
-def mid_plane_cut(
-    points: FloatArray,
-    tets: IntArray,
-    *,
-    axis: int,
-    offset: float,
-) -> tuple[FloatArray, IntArray]:
-    """Cut the tets by the plane ``x[axis] == offset``, as triangles.
-
-    Each tet the plane crosses contributes its cross-section: a triangle where
-    one corner is on the other side of the three, a quadrilateral (two
-    triangles) where two are.  A corner exactly on the plane counts as on the
-    ``>=`` side, so a face lying in the plane is drawn once, by the tet below it.
+def plot_data(mesh: Any, out: Any = None, *, label: str = "mesh") -> dict[str, Any]:
+    """What ``--plot`` draws of one run, computed where the meshes are.
 
     Parameters
     ----------
-    points : (n, 3) float64
-    tets : (m, 4) int64
-    axis : {0, 1, 2}
-        The plane's normal.
-    offset : float
-
-    Returns
-    -------
-    triangles : (k, 3, 3) float64
-        Corners of the cross-section triangles (``[..., axis] == offset`` up to
-        round-off).
-    tet_idx : (k,) int64
-        The tet each triangle is a section of.
-    """
-    tet_points = points[tets]
-    side = tet_points[:, :, axis] - offset
-    below = side < 0
-    n_below = below.sum(axis=1)
-    parts_t: list[IntArray] = []
-    parts_tri: list[FloatArray] = []
-
-    def crossing(t: IntArray, i: IntArray, j: IntArray) -> FloatArray:
-        # the edge i-j crosses the plane: its sides differ, so s_i != s_j
-        si, sj = side[t, i], side[t, j]
-        w = (si / (si - sj))[:, None]
-        return tet_points[t, i] + w * (tet_points[t, j] - tet_points[t, i])
-
-    # one corner alone on its side: the section is a triangle
-    lone_t = np.nonzero((n_below == 1) | (n_below == 3))[0]
-    if len(lone_t):
-        minority = np.where(n_below[lone_t, None] == 1, below[lone_t], ~below[lone_t])
-        order = np.argsort(~minority, axis=1, kind="stable")  # the lone corner first
-        lone = order[:, 0]
-        corners = [crossing(lone_t, lone, order[:, c]) for c in (1, 2, 3)]
-        parts_t.append(lone_t)
-        parts_tri.append(np.stack(corners, axis=1))
-    # two and two: a quadrilateral a-c, a-d, b-d, b-c (a, b below; c, d not),
-    # whose sides lie on the faces acd, abd, bcd, abc; split along ac-bd
-    quad_t = np.nonzero(n_below == 2)[0]
-    if len(quad_t):
-        order = np.argsort(~below[quad_t], axis=1, kind="stable")
-        a, b, c, d = order.T
-        ac, ad = crossing(quad_t, a, c), crossing(quad_t, a, d)
-        bd, bc = crossing(quad_t, b, d), crossing(quad_t, b, c)
-        parts_t += [quad_t, quad_t]
-        parts_tri += [np.stack([ac, ad, bd], axis=1), np.stack([ac, bd, bc], axis=1)]
-    if not parts_t:
-        return np.zeros((0, 3, 3)), np.zeros(0, dtype=np.int64)
-    return np.concatenate(parts_tri), np.concatenate(parts_t).astype(np.int64)
-
-
-def quality_cut(
-    points: FloatArray,
-    tets: npt.NDArray[np.int64],
-    *,
-    axis: int | None = None,
-    offset: float | None = None,
-) -> dict[str, Any]:
-    """The mid-plane cut of a mesh, coloured by radius ratio, ready to draw.
-
-    By default the plane is normal to the bounding box's shortest side, through
-    its middle (a plate is cut through its face, a long part along its length);
-    pass the ``axis`` and ``offset`` of another cut to draw the same plane.
+    mesh : TetMesh
+        The input (or the only mesh: ``odt stats``, ``odt generate``).
+    out : TetMesh, optional
+        The improved mesh, cut by the same plane as ``mesh``.
+    label : str
+        The cut's title when there is no ``out``.
 
     Returns
     -------
     dict
-        ``axis`` and ``offset`` of the plane, ``triangles`` ((k, 3, 2) float32:
-        the section triangles in the plane's two other coordinates, ``uv_axes``)
-        and ``rho`` ((k,) float32: the radius ratio of each one's tet), and
-        ``tets`` and ``below`` (how many tets the plane crosses, and how many of
-        them are below ``CUT_BAD_RHO``).  Plain arrays and numbers: it travels
-        between processes.
+        ``before`` (and ``after``): :func:`quality_histograms`; ``cuts``: a list
+        of (label, :func:`quality_cut`) pairs for :func:`quality_plot`.
     """
-    used = points[np.unique(tets)]
-    lo, hi = used.min(axis=0), used.max(axis=0)
-    if axis is None:
-        axis = int(np.argmin(hi - lo))
-    if offset is None:
-        offset = float(0.5 * (lo[axis] + hi[axis]))
-    triangles, tet_idx = mid_plane_cut(points, tets, axis=axis, offset=offset)
-    uv = [i for i in range(3) if i != axis]
-    crossed, first = np.unique(tet_idx, return_inverse=True)
-    crossed_rho = radius_ratios(points[tets[crossed]]) if len(crossed) else np.zeros(0)
-    return {
-        "axis": axis,
-        "offset": offset,
-        "uv_axes": uv,
-        "triangles": triangles[:, :, uv].astype(np.float32),
-        "rho": crossed_rho[first.reshape(-1)].astype(np.float32),
-        "tets": len(crossed),
-        "below": int(np.count_nonzero(crossed_rho < CUT_BAD_RHO)),
-    }
+    cut = quality_cut(mesh.points, mesh.tets)
+    data: dict[str, Any] = {"before": quality_histograms(mesh.points[mesh.tets])}
+    if out is None:
+        data["cuts"] = [(label, cut)]
+        return data
+    plane = {"axis": cut["axis"], "offset": cut["offset"]}
+    data["after"] = quality_histograms(out.points[out.tets])
+    data["cuts"] = [
+        ("before", cut),
+        ("after", quality_cut(out.points, out.tets, **plane)),
+    ]
+    return data
 
 
 def quality_plot(
@@ -442,7 +350,7 @@ def _draw_histograms(
     before: Mapping[str, Sequence[int]],
     after: Mapping[str, Sequence[int]] | None,
 ) -> None:
-    series = [("before", before, "#999999")]
+    series = [("before" if after is not None else "tets", before, "#999999")]
     if after is not None:
         series.append(("after", after, "#1f77b4"))
     for label, hist, color in series:
@@ -456,8 +364,8 @@ def _draw_histograms(
                 edges,
                 label=label,
                 color=color,
-                fill=label == "before",
-                alpha=0.5 if label == "before" else 1.0,
+                fill=color == "#999999",
+                alpha=0.5 if color == "#999999" else 1.0,
                 linewidth=1.5,
             )
     ax_rho.set_xlabel("radius ratio 3 r_in / R_circ (1 = regular)")

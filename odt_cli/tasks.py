@@ -32,7 +32,8 @@ class Task:
     envelope: float = 1e-3
     threads: int = 0
     overwrite: bool = False
-    histograms: bool = False
+    histograms: bool = False  # and the cut: what --plot draws
+    embedded: str = "keep"  # --embedded: listed interior triangles kept or not
     # how to name src and dst in reports, when they were made absolute for
     # workers with another working directory (empty: as they are)
     src_name: str = ""
@@ -130,7 +131,7 @@ def _read_input(task: Task) -> tuple[Any, dict[str, Any] | None]:
     from .io import SURFACE_FORMATS, read_mesh, read_surface
 
     if task.src.suffix.lower() not in SURFACE_FORMATS:
-        return read_mesh(task.src), None
+        return read_mesh(task.src, embedded=task.embedded), None
     from .tetwild import generate
 
     points, faces = read_surface(task.src)
@@ -174,14 +175,18 @@ def surface_note(surface: dict[str, Any]) -> str:
 def _stats_file(task: Task, on_cycle: Any = None) -> Outcome:
     from .engine.quality import summarize
     from .io import read_mesh
-    from .report import stats_dict
+    from .report import plot_data, stats_dict
 
-    summary = summarize(read_mesh(task.src), threshold=task.threshold)
+    mesh = read_mesh(task.src)
+    summary = summarize(mesh, threshold=task.threshold)
     return Outcome(
         task.src_label,
         None,
         report=stats_dict(summary, task.src_label),
         after=summary,
+        hist=plot_data(mesh, label=Path(task.src_label).name)
+        if task.histograms
+        else None,
     )
 
 
@@ -191,7 +196,7 @@ def _improve_file(task: Task, on_cycle: Any = None) -> Outcome:
     from .errors import UsageError
     from .io import check_output, write_mesh
     from .paths import same_file
-    from .report import improve_dict, quality_histograms
+    from .report import improve_dict, plot_data
 
     assert task.dst is not None
     # refuse a bad output before any work, so nothing is read, run or written
@@ -209,12 +214,7 @@ def _improve_file(task: Task, on_cycle: Any = None) -> Outcome:
     if surface is not None:
         report["surface"] = surface
         notes = {"surface": surface_note(surface), **notes}
-    hist = None
-    if task.histograms:
-        hist = {
-            "before": quality_histograms(mesh.points[mesh.tets]),
-            "after": quality_histograms(out.points[out.tets]),
-        }
+    hist = plot_data(mesh, out) if task.histograms else None
     return Outcome(
         task.src_label,
         task.dst_label,
@@ -231,7 +231,7 @@ def _generate_file(task: Task, on_cycle: Any = None) -> Outcome:
     from .engine.quality import summarize
     from .errors import UsageError
     from .io import SURFACE_FORMATS, check_output, write_mesh
-    from .report import generate_dict, quality_histograms
+    from .report import generate_dict, plot_data
 
     assert task.dst is not None
     check_output(task.dst)
@@ -254,9 +254,8 @@ def _generate_file(task: Task, on_cycle: Any = None) -> Outcome:
         edge_length=surface["edge_length"],
         seconds=surface["seconds"],
     )
-    hist = None
-    if task.histograms:
-        hist = {"before": quality_histograms(mesh.points[mesh.tets])}
+    label = Path(str(task.dst_label)).name
+    hist = plot_data(mesh, label=label) if task.histograms else None
     return Outcome(
         task.src_label,
         task.dst_label,
@@ -285,6 +284,7 @@ def run_notes(result: Any) -> dict[str, str]:
             f"with two constrained faces) and {b.face_bound} on a constrained "
             f"face so poor that no apex over it reaches {b.threshold:g}"
         )
+    notes.update(result.notes)  # "embedded": listed triangles hold the bad tets
     if result.rolled_back:
         notes["rolled back"] = "; ".join(result.rolled_back)
     return notes

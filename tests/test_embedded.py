@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 
 import numpy as np
@@ -197,3 +198,96 @@ def test_knight_lists_only_its_boundary():
     faces = face_tets(np.asarray(mesh.tets))
     assert all(len(faces[tuple(sorted(t))]) == 1 for t in listed.tolist())
     assert summarize(mesh).embedded_faces == 0
+
+
+# ------------------------------------------------------------- the commands
+def invoke(*args: str):
+    from click.testing import CliRunner
+
+    from odt_cli.cli import main
+
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def write_listed(path, mesh: TetMesh, listed: np.ndarray) -> None:
+    import meshio
+
+    meshio.write(
+        path,
+        meshio.Mesh(
+            mesh.points,
+            [("tetra", mesh.tets), ("triangle", listed)],
+            cell_data={"region": [mesh.regions, np.zeros(len(listed), int)]},
+        ),
+    )
+
+
+@pytest.mark.parametrize("embedded, triangles", [("keep", 7), ("ignore", 2)])
+def test_improve_embedded_option(tmp_path, embedded, triangles):
+    import meshio
+
+    mesh, listed = listed_cube()
+    src, dst = tmp_path / "in.vtu", tmp_path / "out.vtu"
+    write_listed(src, mesh, listed)
+    result = invoke(
+        "improve", str(src), str(dst), "--cycles", "2", "--embedded", embedded,
+        "--json", "-", "-q",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    out = meshio.read(dst)
+    assert len(out.get_cells_type("triangle")) == triangles
+    report = json.loads(result.stdout)
+    assert report["input"]["embedded_faces"] == (5 if embedded == "keep" else 0)
+    assert "embedded" in report["bad"]
+
+
+def test_improve_says_when_listed_triangles_hold_the_bad_tets(tmp_path):
+    points, tets = random_cube(300, seed=1)
+    base = TetMesh.from_arrays(points, tets)
+    every = np.array(sorted(face_tets(np.asarray(base.tets))))
+    src = tmp_path / "every.vtu"
+    write_listed(src, base, every)
+    args = ["improve", str(src), str(tmp_path / "out.vtu"), "--cycles", "0"]
+    result = invoke(*args, "--no-quality-phase")
+    assert result.exit_code == 0, result.stderr
+    # one note (the terminal may wrap it), naming the option
+    text = " ".join(result.stderr.split())
+    assert text.count("embedded: ") == 1
+    n_bad = int(np.count_nonzero(radius_ratio_by_solve(points[tets]) < 0.1))
+    note = text[text.index("embedded: ") :]
+    assert note.startswith(f"embedded: {n_bad:,} of the {n_bad:,} tets below 0.1")
+    assert "--embedded ignore" in note
+    result = invoke(*args, "--no-quality-phase", "--embedded", "ignore", "--overwrite")
+    assert result.exit_code == 0, result.stderr
+    assert "embedded: " not in " ".join(result.stderr.split())
+
+
+def test_embedded_is_never_read_from_the_environment(tmp_path, monkeypatch):
+    import meshio
+
+    mesh, listed = listed_cube()
+    src, dst = tmp_path / "in.vtu", tmp_path / "out.vtu"
+    write_listed(src, mesh, listed)
+    monkeypatch.setenv("ODT_EMBEDDED", "ignore")
+    monkeypatch.setenv("ODT_IMPROVE_EMBEDDED", "ignore")
+    result = invoke("improve", str(src), str(dst), "--cycles", "0", "-q")
+    assert result.exit_code == 0, result.stderr
+    assert len(meshio.read(dst).get_cells_type("triangle")) == 7
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(
+    "name, boundary_listed", [("knight_igl.mesh", True), ("bunny_hull_igl.mesh", False)]
+)
+def test_stats_embedded_faces_counts_the_interior_ones(name, boundary_listed):
+    path = shared_mesh(name)
+    mesh = read_mesh(path)
+    listed = np.concatenate(
+        [b.data for b in mesh.extra_cells if b.cell_type == "triangle"]
+    )
+    result = invoke("stats", str(path), "--json")
+    assert result.exit_code == 0, result.stderr
+    got = json.loads(result.stdout)
+    want = len(interior_only(mesh.tets, mesh.regions, listed))
+    assert got["embedded_faces"] == want
+    assert (want == 0) == boundary_listed

@@ -7,14 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
+from odt_cli.engine.cut import mid_plane_cut, quality_cut
 from odt_cli.errors import OdtError
-from odt_cli.report import (
-    mid_plane_cut,
-    plot_format,
-    quality_cut,
-    quality_histograms,
-    quality_plot,
-)
+from odt_cli.report import plot_format, quality_histograms, quality_plot
 
 from .conftest import oriented, random_cube
 from .independent import radius_ratio_by_solve
@@ -149,3 +144,66 @@ def test_plot_format_refuses_other_suffixes_in_one_line(name):
         plot_format(name)
     message = str(err.value)
     assert "\n" not in message and ".png" in message and name in message
+
+
+# ------------------------------------------------------------- the commands
+def invoke(*args: str):
+    from click.testing import CliRunner
+
+    from odt_cli.cli import main
+
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+@pytest.fixture
+def small_vtu(tmp_path):
+    from odt_cli.engine.mesh import TetMesh
+    from odt_cli.io import write_mesh
+
+    points, tets = random_cube(250, seed=3)
+    path = tmp_path / "small.vtu"
+    write_mesh(TetMesh.from_arrays(points, tets), path)
+    return path
+
+
+@pytest.mark.parametrize("suffix, fmt", [(".png", "png"), (".jpg", "jpeg")])
+def test_improve_plot_writes_the_suffix_format(tmp_path, small_vtu, suffix, fmt):
+    plot = tmp_path / ("plot" + suffix)
+    result = invoke(
+        "improve", str(small_vtu), str(tmp_path / "out.vtu"), "--cycles", "1",
+        "--plot", str(plot), "-q",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    assert plot.read_bytes().startswith(MAGIC[fmt])
+
+
+def test_stats_plot_draws_one_mesh(tmp_path, small_vtu):
+    plot = tmp_path / "stats.png"
+    result = invoke("stats", str(small_vtu), "--plot", str(plot))
+    assert result.exit_code == 0, result.stderr
+    assert plot.read_bytes().startswith(MAGIC["png"])
+
+
+def test_batch_plot_pools_the_inputs(tmp_path, small_vtu):
+    other = tmp_path / "other.vtu"
+    other.write_bytes(small_vtu.read_bytes())
+    plot = tmp_path / "batch.pdf"
+    result = invoke(
+        "improve", str(small_vtu), str(other), "--out-dir", str(tmp_path / "out"),
+        "--cycles", "1", "--plot", str(plot), "-q",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    assert plot.read_bytes().startswith(MAGIC["pdf"])
+
+
+@pytest.mark.parametrize("command", ["improve", "stats"])
+def test_plot_with_an_unknown_suffix_is_refused_before_any_work(
+    tmp_path, small_vtu, command
+):
+    plot, out = tmp_path / "plot.gif", tmp_path / "out.vtu"
+    args = [command, str(small_vtu)] + ([str(out)] if command == "improve" else [])
+    result = invoke(*args, "--plot", str(plot))
+    assert result.exit_code == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("Error:") and ".gif" in line and ".png" in line
+    assert not plot.exists() and not out.exists()

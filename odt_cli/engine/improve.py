@@ -536,9 +536,8 @@ def result_notes(bad: BadTets) -> dict[str, str]:
     if bad.count and 2 * bad.embedded > bad.count:
         notes["embedded"] = (
             f"{bad.embedded:,} of the {bad.count:,} tets below {bad.threshold:g} "
-            "are held by triangles the file lists inside the volume (kept as "
-            "fixed faces); --embedded ignore (embedded='ignore' in the API) "
-            "releases them"
+            "are held by triangles the file lists inside the volume, which stay "
+            "fixed; --embedded ignore releases them (embedded='ignore' in the API)"
         )
     return notes
 
