@@ -32,6 +32,7 @@ def improve(
     *,
     edge_length: float | None = None,
     embedded: str = "keep",
+    size_field: npt.ArrayLike | str | None = None,
     **option_kwargs: Any,
 ) -> Any:
     """Improve a tetrahedral mesh; return the improved mesh, of the same kind.
@@ -53,6 +54,10 @@ def improve(
         (``"keep"``), or nothing (``"ignore"``: only the boundary and the
         material interfaces stay, and those triangles are left out of the
         result).  See ``TetMesh.with_embedded``.
+    size_field : (n,) array or str, optional
+        A target element size per vertex, or the name of a point-data array of
+        ``mesh`` holding one; by default (``sizing="input"``) the input's own
+        sizes are kept.
 
     Returns
     -------
@@ -90,7 +95,17 @@ def improve(
         tet_mesh = _generate_tets(mesh, edge_length=edge_length)
     else:
         tet_mesh = as_tetmesh(mesh)
-    result = run_improve(tet_mesh.with_embedded(embedded), options)
+    if isinstance(size_field, str):
+        if size_field not in tet_mesh.point_data:
+            names = ", ".join(sorted(tet_mesh.point_data)) or "none"
+            raise InvalidMeshError(
+                f"no point-data array {size_field!r} to take sizes from "
+                f"(the mesh has: {names})"
+            )
+        size_field = tet_mesh.point_data[size_field]
+    result = run_improve(
+        tet_mesh.with_embedded(embedded), options, size_field=size_field
+    )
     for note in result.notes.values():
         warnings.warn(note, UserWarning, stacklevel=2)
     if kind == "tetmesh":
