@@ -10,11 +10,12 @@ from typing import Any
 
 
 def kernels_cached() -> bool:
-    """Whether numba's cache holds the ODT sweep kernel (false on a first run, or
-    after an upgrade: every kernel then compiles, about a minute in all)."""
-    from .engine.odt import _sweep_kernel
+    """Whether numba's cache holds the quality kernel every run uses (false on a
+    first run, or after an upgrade: every kernel then compiles, about a minute in
+    all).  The ODT sweep, which this looked at, is C++ now."""
+    from .engine.kernels import tet_qualities
 
-    cache: Any = getattr(_sweep_kernel, "_cache", None)  # numba's FunctionCache
+    cache: Any = getattr(tet_qualities, "_cache", None)  # numba's FunctionCache
     try:
         return Path(cache._cache_file._index_path).exists()
     except AttributeError:  # another numba's layout: no note rather than a crash

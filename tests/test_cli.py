@@ -210,9 +210,10 @@ def test_first_run_says_the_kernels_compile(
 
 
 def test_kernels_cached_finds_numba_s_index_of_a_compiled_kernel():
-    from odt_cli.engine.odt import _sweep_kernel, smooth_odt
+    from odt_cli.engine.kernels import METRIC_IDS, tet_qualities
 
     mesh = carved_two_region(200, seed=3)
-    smooth_odt(mesh.points, mesh.tets, mesh.free_vertex_mask)  # compiles or loads
-    assert _sweep_kernel.signatures
+    # compiles or loads the kernel kernels_cached looks for
+    tet_qualities(mesh.points, mesh.tets, METRIC_IDS["radius_ratio"])
+    assert tet_qualities.signatures
     assert progress.kernels_cached()  # numba wrote (or had) its index file
