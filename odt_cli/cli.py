@@ -215,6 +215,7 @@ def improve(
     tol: float,
     fallback: str,
     mode: str,
+    sizing: str,
     quality_phase: bool,
     quality: str,
     boundary: str,
@@ -267,6 +268,7 @@ def improve(
             tol=tol,
             fallback=fallback,
             mode=mode,
+            sizing=sizing if sizing in ("input", "uniform") else "input",
             quality_phase=quality_phase,
             quality=quality,
             boundary=boundary,
@@ -288,6 +290,7 @@ def improve(
             overwrite=overwrite,
             histograms=plot_path is not None,
             embedded=embedded,
+            sizing=sizing,
         )
         for src, dst in pairs
     ]
