@@ -12,7 +12,6 @@
 #include <cmath>
 #include <vector>
 
-#include "gradient_tmp.hpp"
 #include "parallel.hpp"
 #include "tet.hpp"
 
@@ -96,7 +95,7 @@ double rho_total(const double* x, Points points, const index_t* link, index_t n,
   g[0] = g[1] = g[2] = 0.0;
   for (index_t j = 0; j < n; ++j) {
     const index_t* l = link + 3 * j;
-    total += tmp::rho_and_gradient(x, points[l[0]], points[l[1]], points[l[2]], gt);
+    total += rho_and_gradient(x, points[l[0]], points[l[1]], points[l[2]], gt);
     g[0] += gt[0];
     g[1] += gt[1];
     g[2] += gt[2];
@@ -136,7 +135,7 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     const double* pa = points[link[3 * j]];
     const double* pb = points[link[3 * j + 1]];
     const double* pc = points[link[3 * j + 2]];
-    const double q = tmp::rho_and_gradient(x, pa, pb, pc, gt);
+    const double q = rho_and_gradient(x, pa, pb, pc, gt);
     total += q;
     worst = std::min(worst, q);
     g[0] += gt[0];

@@ -21,23 +21,61 @@ from typing import TYPE_CHECKING
 
 import click
 
-from . import __version__
 from . import options as opt
-from .console import Exit, bad_input, configure_logging, error
-from .errors import OdtError
+from .console import Exit, bad_input, configure_logging, error, from_interrupt
+from .errors import CoreMissingError, OdtError
 
 if TYPE_CHECKING:
     from .batch import Reports
     from .tasks import Task
 
 
+def _print_version(ctx: click.Context, value: bool) -> None:
+    # the version comes from importlib.metadata (~0.1 s): only when asked
+    if not value or ctx.resilient_parsing:
+        return
+    from . import _version
+
+    click.echo(f"odt, version {_version()}")
+    ctx.exit()
+
+
+class Interrupted(BaseException):
+    """Ctrl-C inside a command, on its way to :func:`run` (which exits 130).
+
+    Not a ``KeyboardInterrupt``, which click would meet first and answer with a
+    blank line and "Aborted!".
+    """
+
+
+class _Group(click.Group):
+    def invoke(self, ctx: click.Context) -> object:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            raise Interrupted from None
+        except Exception as err:
+            if from_interrupt(err):
+                raise Interrupted from None
+            raise
+
+
 @click.group(
+    cls=_Group,
     context_settings={
         "help_option_names": ["-h", "--help"],
         "auto_envvar_prefix": opt.ENV_PREFIX,
-    }
+    },
 )
-@click.version_option(__version__, prog_name="odt", **opt.NO_ENV)
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=lambda ctx, _param, value: _print_version(ctx, value),
+    help="Show the version and exit.",
+    **opt.NO_ENV,  # else ODT_VERSION=1 would print it instead of any command
+)
 @click.option(
     "--debug",
     is_flag=True,
@@ -95,6 +133,7 @@ def _debug(ctx: click.Context) -> bool:
 @opt.fail_below("Exit with status 3 if some mesh's minimum radius ratio is lower.")
 @opt.jobs("Files read at once, each in its own process.")
 @opt.scheduler("Measure the files on the Dask cluster at ADDRESS (needs odt[dask]).")
+@opt.verbosity("No table (errors and --fail-below lines only).")
 @click.pass_context
 def stats(
     ctx: click.Context,
@@ -106,6 +145,8 @@ def stats(
     fail_below: float | None,
     jobs: int,
     scheduler: str | None,
+    verbose: bool,
+    quiet: bool,
 ) -> None:
     """Print size and quality figures of each MESH.
 
@@ -120,7 +161,7 @@ def stats(
       odt stats *.msh --json | jq .radius_ratio.min
       odt stats *.msh --csv --jobs 4 > quality.csv
     """
-    from .batch import Reports, Runner, exit_status, run_batch
+    from .batch import Reports, Runner, below_target, exit_status, run_batch
     from .errors import UsageError
     from .tasks import Task
 
@@ -128,13 +169,15 @@ def stats(
         json="-" if as_json else None, csv="-" if as_csv else None, plot=plot_path
     )
     try:
+        verbosity = opt.level(ctx, verbose, quiet)
         if as_json and as_csv:
             raise UsageError("--json and --csv cannot both write to stdout")
         if plot_path is not None:
+            from .batch import require_plotting
             from .paths import check_reports
 
             check_reports({"--plot": str(plot_path)}, [(m, m) for m in meshes])
-        _check_plot(reports)
+            require_plotting(plot_path)
         runner = Runner(jobs=jobs, scheduler=scheduler, debug=_debug(ctx))
     except OdtError as err:
         bad_input(err)
@@ -142,13 +185,11 @@ def stats(
         Task("stats", path, threshold=threshold, histograms=plot_path is not None)
         for path in meshes
     ]
-    outcomes = run_batch(runner, tasks, reports, quiet=False, debug=_debug(ctx))
+    outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
         sys.exit(status)
-    if fail_below is not None and any(
-        o.after.radius_ratio_min < fail_below for o in outcomes
-    ):
+    if below_target(outcomes, fail_below):
         sys.exit(Exit.BELOW_TARGET)
 
 
@@ -161,6 +202,7 @@ def stats(
     type=click.Path(path_type=Path),
 )
 @opt.batch()
+@opt.threads()
 @opt.surface()
 @opt.improve_settings()
 @opt.threshold("Report tets with radius ratio below this.")
@@ -179,9 +221,10 @@ def stats(
     **opt.NO_ENV,
 )
 @opt.plot(
-    "Draw the radius-ratio and dihedral histograms before and after (a "
-    "batch pools its inputs) and, for one input, a mid-plane cut coloured by "
-    "radius ratio, before and after; needs odt[plot]."
+    "Draw the radius-ratio and dihedral histograms before and after (a batch "
+    "pools its inputs) and, for one input, a mid-plane cut coloured by radius "
+    "ratio, before and after, as an image in the format FILE's suffix names "
+    "(png, jpg, pdf, svg, ...); needs matplotlib."
 )
 @click.option(
     "--embedded",
@@ -193,7 +236,7 @@ def stats(
     "and those triangles are left out of OUT).",
     **opt.NO_ENV,
 )
-@opt.quiet("No progress bar and no table.")
+@opt.verbosity("No progress and no table (errors and --fail-below lines only).")
 @click.option(
     "--overwrite",
     is_flag=True,
@@ -209,6 +252,7 @@ def improve(
     out_format: str,
     jobs: int,
     scheduler: str | None,
+    threads: int | None,
     edge_length: float | None,
     envelope: float,
     cycles: int,
@@ -226,6 +270,7 @@ def improve(
     csv_path: str | None,
     plot_path: Path | None,
     embedded: str,
+    verbose: bool,
     quiet: bool,
     overwrite: bool,
     fail_below: float | None,
@@ -260,6 +305,7 @@ def improve(
 
     reports = Reports(json=json_path, csv=csv_path, plot=plot_path)
     try:
+        verbosity = opt.level(ctx, verbose, quiet)
         pairs, batch = _prepare(ctx, paths, out_dir, out_format, reports)
         if slide_tolerance > 0 and boundary != "slide":
             raise UsageError("--slide-tolerance needs --boundary slide")
@@ -287,6 +333,7 @@ def improve(
             threshold=threshold,
             edge_length=edge_length,
             envelope=envelope,
+            threads=threads or 0,
             overwrite=overwrite,
             histograms=plot_path is not None,
             embedded=embedded,
@@ -294,7 +341,7 @@ def improve(
         )
         for src, dst in pairs
     ]
-    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, quiet, fail_below)
+    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, verbosity, fail_below)
 
 
 @main.command()
@@ -306,6 +353,7 @@ def improve(
     type=click.Path(path_type=Path),
 )
 @opt.batch()
+@opt.threads()
 @opt.surface()
 @opt.threshold("Report tets with radius ratio below this.")
 @opt.json_report(
@@ -314,9 +362,10 @@ def improve(
 )
 @opt.plot(
     "Draw the radius-ratio and dihedral histograms of the tets and, for one "
-    "surface, a mid-plane cut coloured by radius ratio; needs odt[plot]."
+    "surface, a mid-plane cut coloured by radius ratio, as an image in the format "
+    "FILE's suffix names (png, jpg, pdf, svg, ...); needs matplotlib."
 )
-@opt.quiet("No table.")
+@opt.verbosity("No progress and no table (errors only).")
 @click.pass_context
 def generate(
     ctx: click.Context,
@@ -325,11 +374,13 @@ def generate(
     out_format: str,
     jobs: int,
     scheduler: str | None,
+    threads: int | None,
     edge_length: float | None,
     envelope: float,
     threshold: float,
     json_path: str | None,
     plot_path: Path | None,
+    verbose: bool,
     quiet: bool,
 ) -> None:
     """Tetrahedralise the closed triangle SURFACE and write the tets to OUT.
@@ -352,6 +403,7 @@ def generate(
 
     reports = Reports(json=json_path, plot=plot_path)
     try:
+        verbosity = opt.level(ctx, verbose, quiet)
         pairs, batch = _prepare(ctx, paths, out_dir, out_format, reports)
     except OdtError as err:
         bad_input(err)
@@ -363,11 +415,12 @@ def generate(
             threshold=threshold,
             edge_length=edge_length,
             envelope=envelope,
+            threads=threads or 0,
             histograms=plot_path is not None,
         )
         for src, dst in pairs
     ]
-    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, quiet, None)
+    _run(ctx, tasks, batch, out_dir, jobs, scheduler, reports, verbosity, None)
 
 
 def _prepare(
@@ -383,6 +436,7 @@ def _prepare(
     ------
     OdtError
     """
+    from .batch import require_plotting
     from .paths import check_reports, pairs_of
 
     pairs, batch = pairs_of(paths, out_dir, out_format, opt.format_given(ctx))
@@ -390,25 +444,9 @@ def _prepare(
     check_reports(
         {"--json": reports.json, "--csv": reports.csv, "--plot": plot}, pairs, out_dir
     )
-    _check_plot(reports)
+    if reports.plot is not None:
+        require_plotting(reports.plot)
     return pairs, batch
-
-
-def _check_plot(reports: Reports) -> None:
-    """Refuse a ``--plot`` that cannot be drawn, before any work.
-
-    Raises
-    ------
-    OdtError
-        The suffix names no format it writes, or matplotlib is missing.
-    """
-    if reports.plot is None:
-        return
-    from .batch import require_plotting
-    from .report import plot_format
-
-    plot_format(reports.plot)
-    require_plotting()
 
 
 def _run(
@@ -419,22 +457,24 @@ def _run(
     jobs: int,
     scheduler: str | None,
     reports: Reports,
-    quiet: bool,
+    verbosity: int,
     fail_below: float | None,
 ) -> None:
     """Run an improve or generate command's tasks, report them, exit."""
-    from .batch import Runner, exit_status, finish_single, run_batch, single
+    from .batch import (
+        Runner,
+        below_target,
+        exit_status,
+        finish_single,
+        run_batch,
+        single,
+    )
     from .paths import make_folder
 
-    kind = tasks[0].kind
     if not batch:
-        outcome = single(
-            tasks[0],
-            quiet=quiet or kind != "improve",
-            cycles=getattr(tasks[0].options, "cycles", 0),
-        )
-        finish_single(outcome, reports, quiet=quiet, kind=kind)
-        if fail_below is not None and outcome.after.radius_ratio_min < fail_below:
+        outcome = single(tasks[0], verbosity=verbosity)
+        finish_single(outcome, reports, verbosity=verbosity, kind=tasks[0].kind)
+        if below_target([outcome], fail_below):
             sys.exit(Exit.BELOW_TARGET)
         return
     try:
@@ -443,13 +483,11 @@ def _run(
             make_folder(out_dir)
     except OdtError as err:
         bad_input(err)
-    outcomes = run_batch(runner, tasks, reports, quiet=quiet, debug=_debug(ctx))
+    outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
         sys.exit(status)
-    if fail_below is not None and any(
-        o.after.radius_ratio_min < fail_below for o in outcomes
-    ):
+    if below_target(outcomes, fail_below):
         sys.exit(Exit.BELOW_TARGET)
 
 
@@ -460,12 +498,15 @@ def run() -> None:
     ).lower() in ("1", "true", "yes", "on")
     try:
         main(standalone_mode=False)
-    except click.exceptions.Abort:
+    except (Interrupted, click.exceptions.Abort):
         error("interrupted")
         sys.exit(Exit.INTERRUPTED)
     except click.ClickException as err:
         err.show()
         sys.exit(err.exit_code)
+    except CoreMissingError as err:  # a broken install, not the user's input
+        error(str(err))
+        sys.exit(Exit.INTERNAL)
     except OdtError as err:
         error(str(err))
         sys.exit(Exit.BAD_INPUT)
@@ -475,6 +516,9 @@ def run() -> None:
         error("interrupted")
         sys.exit(Exit.INTERRUPTED)
     except BaseException as err:  # anything unexpected is our bug, not the user's
+        if from_interrupt(err):
+            error("interrupted")
+            sys.exit(Exit.INTERRUPTED)
         if debug:
             traceback.print_exc()
         error(

@@ -393,6 +393,7 @@ def improve(
     *,
     on_cycle: Callable[[CycleRecord], None] | None = None,
     size_field: npt.ArrayLike | None = None,
+    on_stage: Callable[[str, float], None] | None = None,
 ) -> ImproveResult:
     """Improve ``mesh`` by alternating ODT smoothing and re-triangulation.
 
@@ -406,6 +407,13 @@ def improve(
         A target size per vertex (a solver's estimator, an MMG ``.sol``): the
         moves follow it instead of the input's own sizes.  Not with
         ``sizing="uniform"``.
+    on_stage : callable, optional
+        Called as ``on_stage(name, seconds)`` when a stage starts, with the
+        seconds since ``improve`` started: ``"cycles"``, then the steps of the
+        final phase (``"quality flips"``, ``"dihedral repair"``, ``"dihedral
+        finish"``, ``"polish round k"``, ``"final dihedral repair"``, ``"final
+        dihedral finish"``, ``"last resort"``), then ``"checks"`` (the final
+        invariant check and measures).
 
     Returns
     -------
@@ -417,6 +425,11 @@ def improve(
     """
     opts = options or ImproveOptions()
     start = time.perf_counter()
+
+    def enter(name: str) -> None:
+        if on_stage is not None:
+            on_stage(name, time.perf_counter() - start)
+
     if size_field is not None and opts.sizing == "uniform":
         raise ValueError("a size_field needs sizing='input', not 'uniform'")
     if size_field is not None:
@@ -458,6 +471,7 @@ def improve(
     prev_mean = before.radius_ratio_mean
     guard = GUARD_FLIPS if opts.quality_phase and opts.delaunay_guard else GUARD_NONE
     smooth_guard = opts.smooth_guard if opts.quality_phase else None
+    enter("cycles")
     for cycle in range(1, opts.cycles + 1):
         t0 = time.perf_counter()
         smooth, n_flips, q_flips, optimized = _cycle(
@@ -525,9 +539,10 @@ def improve(
         # the final phase starts from the best cycle: on boundary-dominated meshes
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         _restore(state, best)
-        _polish(state, q_movable, opts, in_min)
+        _polish(state, q_movable, opts, in_min, enter=enter)
         if not _final_ok(state, n_locked, n_flat, in_min):
             _restore(state, best)
+    enter("checks")
     final = order.mesh(mesh, state)
     rho_ids = METRIC_IDS["radius_ratio"]
     if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
@@ -764,7 +779,12 @@ LAST_RESORT_RHO = DIHEDRAL_RHO_FLOOR + 0.002
 
 
 def _polish(
-    state: _State, movable: BoolArray, opts: ImproveOptions, in_min: float
+    state: _State,
+    movable: BoolArray,
+    opts: ImproveOptions,
+    in_min: float,
+    *,
+    enter: Callable[[str], None] = lambda name: None,
 ) -> None:
     """The final phase: fix the worst tets, their dihedral angles, then the mean.
 
@@ -797,6 +817,7 @@ def _polish(
             return False
         return True
 
+    enter("quality flips")
     stage(lambda: _repair(state, movable, opts, limit=None), np.inf)
 
     def dihedral_repair() -> None:
@@ -804,14 +825,17 @@ def _polish(
 
     # slivers and needles are gone; small and large dihedral angles may remain
     # (the polish rounds win back most of what this costs the mean)
+    enter("dihedral repair")
     stage(dihedral_repair, DIHEDRAL_FIRST_COST, DIHEDRAL_RHO_FLOOR)
+    enter("dihedral finish")
     stage(
         lambda: _dihedral_finish(state, movable),
         DIHEDRAL_FIRST_COST,
         DIHEDRAL_RHO_FLOOR,
     )
     flips = [state.tets.shape[0]]  # the last round's mean flips (first: run them)
-    for _ in range(opts.polish_rounds):
+    for k in range(1, opts.polish_rounds + 1):
+        enter(f"polish round {k}")
         if not stage(
             lambda: flips.append(_polish_round(state, movable, opts, flips[-1])), 0.0
         ):
@@ -819,8 +843,10 @@ def _polish(
     # the mean flips guard the radius ratio, not the dihedral angles: repair the
     # angles again where that is cheap (on meshes whose bad angles sit at a fixed
     # boundary it would trade a lot of mean for angles it cannot fix)
+    enter("final dihedral repair")
     stage(dihedral_repair, DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
     # what is left below 30 degrees: its own angles, the radius ratio as a guard
+    enter("final dihedral finish")
     stage(
         lambda: _dihedral_finish(state, movable),
         DIHEDRAL_MEAN_COST,
@@ -831,6 +857,7 @@ def _polish(
     # no angle below 30 degrees is left (sphere_0.85: 28.5 -> 30.1 degrees, worst
     # radius ratio 0.406 -> 0.402; where an angle stays, as on the medium sphere's
     # 28.3 -> 29.7, the better radius ratio is kept)
+    enter("last resort")
     stage(lambda: _last_resort(state, movable), DIHEDRAL_MEAN_COST, DIHEDRAL_RHO_FLOOR)
 
 

@@ -1,347 +1,71 @@
-"""Compiled (numba) per-tet helpers shared by the engine's kernels.
+"""The engine's whole-array kernels, over the compiled core.
 
-Each works on one tet given by four point indices, so kernels can evaluate a star
-without allocating; the vectorised numpy versions in :mod:`quality` are the
+``tet_qualities``, ``inverted_and_flat``, ``tet_measures``, ``face_rho_bounds``,
+``vertex_min``, ``fill_stars`` and ``greedy_colors`` are thin wrappers over
+``csrc/measures.cpp`` and ``csrc/stars.cpp``, threaded with :func:`core.threads`;
+the per-tet figures they are built from are the inline helpers of
+``csrc/tet.hpp``.  The vectorised numpy versions in :mod:`quality` are the
 reference they are tested against.
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+import numpy.typing as npt
 
+from . import core
 
-@numba.njit(cache=True, inline="always")
-def corner_volume6(
-    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """Six times the signed volume of (p0, p1, p2, p3)."""
-    ax, ay, az = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    bx, by, bz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
-    cx, cy, cz = p3[0] - p0[0], p3[1] - p0[1], p3[2] - p0[2]
-    return (
-        ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx)
-    )
+_core = core.load()
 
-
-@numba.njit(cache=True)
-def corner_radius_ratio(
-    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """``rho = 3 D^2 / (S |N|)`` as in :func:`quality.radius_ratios`; 0 if flat."""
-    ax, ay, az = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    bx, by, bz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
-    cx, cy, cz = p3[0] - p0[0], p3[1] - p0[1], p3[2] - p0[2]
-    bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
-    cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
-    abx, aby, abz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-    d = ax * bcx + ay * bcy + az * bcz
-    la, lb, lc = (
-        ax * ax + ay * ay + az * az,
-        bx * bx + by * by + bz * bz,
-        cx * cx + cy * cy + cz * cz,
-    )
-    nx = la * bcx + lb * cax + lc * abx
-    ny = la * bcy + lb * cay + lc * aby
-    nz = la * bcz + lb * caz + lc * abz
-    # face areas (doubled): the three at p0 are |ab|, |bc|, |ca|; the far one from p1
-    ux, uy, uz = p2[0] - p1[0], p2[1] - p1[1], p2[2] - p1[2]
-    vx, vy, vz = p3[0] - p1[0], p3[1] - p1[1], p3[2] - p1[2]
-    fx, fy, fz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    s = 0.5 * (
-        np.sqrt(abx * abx + aby * aby + abz * abz)
-        + np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)
-        + np.sqrt(cax * cax + cay * cay + caz * caz)
-        + np.sqrt(fx * fx + fy * fy + fz * fz)
-    )
-    denom = s * np.sqrt(nx * nx + ny * ny + nz * nz)
-    if denom <= 0.0:
-        return 0.0
-    rho = 3.0 * d * d / denom
-    return min(rho, 1.0)
-
-
-@numba.njit(cache=True, inline="always")
-def longest_edge2(
-    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """Square of the longest edge."""
-    best = 0.0
-    for a, b in ((p0, p1), (p0, p2), (p0, p3), (p1, p2), (p1, p3), (p2, p3)):
-        d = (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
-        if d > best:
-            best = d
-    return best
-
-
-@numba.njit(cache=True, inline="always")
-def _doubled_area(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
-    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-    cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
-    return np.sqrt(cx * cx + cy * cy + cz * cz)
-
-
-@numba.njit(cache=True, inline="always")
-def _edge_length(a: np.ndarray, b: np.ndarray) -> float:
-    return np.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
-
-
-@numba.njit(cache=True)
-def corner_min_sine(
-    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """Smallest sine of the six dihedral angles over that of the regular tet.
-
-    ``sin(theta_e) = 3 |V| l_e / (2 A_i A_j)`` for edge e shared by faces i, j;
-    1 for the regular tet, 0 for a flat one.  Signed: negative when inverted.
-    Scalars only (no scratch array: this runs once per tet per trial step).
-    """
-    vol6 = corner_volume6(p0, p1, p2, p3)
-    # doubled face areas, face k omits vertex k
-    a0 = _doubled_area(p1, p2, p3)
-    a1 = _doubled_area(p0, p2, p3)
-    a2 = _doubled_area(p0, p1, p3)
-    a3 = _doubled_area(p0, p1, p2)
-    if a0 <= 0.0 or a1 <= 0.0 or a2 <= 0.0 or a3 <= 0.0:
-        return 0.0
-    # V = vol6 / 6, A = areas / 2: sin = 3 V l / (2 A_i A_j) = vol6 l / denom;
-    # faces i, j share the edge of the two other vertices
-    v = abs(vol6)
-    best = v * _edge_length(p2, p3) / (a0 * a1)
-    best = min(best, v * _edge_length(p1, p3) / (a0 * a2))
-    best = min(best, v * _edge_length(p1, p2) / (a0 * a3))
-    best = min(best, v * _edge_length(p0, p3) / (a1 * a2))
-    best = min(best, v * _edge_length(p0, p2) / (a1 * a3))
-    best = min(best, v * _edge_length(p0, p1) / (a2 * a3))
-    best /= 2.0 * np.sqrt(2.0) / 3.0
-    return best if vol6 > 0 else -best
-
-
-@numba.njit(cache=True)
-def corner_mean_ratio(
-    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """``12 (3 V)^(2/3) / sum l^2``, signed: negative when inverted."""
-    vol = corner_volume6(p0, p1, p2, p3) / 6.0
-    l2 = 0.0
-    for a, b in ((p0, p1), (p0, p2), (p0, p3), (p1, p2), (p1, p3), (p2, p3)):
-        l2 += (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
-    if l2 <= 0.0:
-        return 0.0
-    q = 12.0 * np.cbrt(3.0 * abs(vol)) ** 2 / l2
-    return q if vol > 0 else -q
-
-
-@numba.njit(cache=True)
-def corner_quality(
-    metric: int, p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """Quality by metric id (see ``METRIC_IDS``), negative when inverted."""
-    if metric == 1:
-        return corner_min_sine(p0, p1, p2, p3)
-    if metric == 2:
-        return corner_mean_ratio(p0, p1, p2, p3)
-    if metric == 3:
-        return min(corner_min_sine(p0, p1, p2, p3), _signed_rho(p0, p1, p2, p3))
-    return _signed_rho(p0, p1, p2, p3)
-
-
-@numba.njit(cache=True, inline="always")
-def _signed_rho(
-    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    q = corner_radius_ratio(p0, p1, p2, p3)
-    return q if corner_volume6(p0, p1, p2, p3) > 0 else -q
-
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
 
 # Metric names as the CLI spells them, to the ids the kernels take.
 METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2, "combined": 3}
 
 
-@numba.njit(cache=True)
-def largest_star(
-    indptr: np.ndarray, vertex_idx: np.ndarray
-) -> int:  # pragma: no cover - compiled
-    """Most tets around any of ``vertex_idx`` (CSR ``indptr``), at least 1: the
-    size of the per-vertex scratch of the colour-class drivers."""
-    out = 1
-    for v in vertex_idx:
-        out = max(out, indptr[v + 1] - indptr[v])
-    return out
-
-
-@numba.njit(cache=True, inline="always")
-def others_of(
-    tets: np.ndarray, t: int, k: int
-) -> tuple[int, int, int]:  # pragma: no cover - compiled
-    """The corners of tet ``t`` other than local ``k``, ordered so that
-    (corner k, a, b, c) is an even permutation (same orientation)."""
-    if k == 0:
-        return tets[t, 1], tets[t, 2], tets[t, 3]
-    if k == 1:
-        return tets[t, 0], tets[t, 3], tets[t, 2]
-    if k == 2:
-        return tets[t, 0], tets[t, 1], tets[t, 3]
-    return tets[t, 0], tets[t, 2], tets[t, 1]
-
-
-@numba.njit(cache=True)
-def rho_and_gradient(
-    x: np.ndarray, pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, grad: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """Radius ratio of (x, pa, pb, pc) and, into ``grad``, its gradient in ``x``.
-
-    With ``a, b, c`` the edges from ``x``, ``D = a . (b x c)`` and the far face's
-    doubled normal ``G = (b - a) x (c - a)``: ``dD/dx = -G``; the circumcentre
-    offset is ``u = N / (2 D)`` and implicit differentiation of the circumcentre
-    equations gives ``dR/dx = u (2 w . u - 1) / R`` with ``w = G / (2 D)``; a face
-    ``(x, p, q)`` of doubled normal ``m`` has ``dA/dx = (p - q) x m / (2 |m|)``.
-    Then ``rho = 3 D / (2 S R)`` and ``grad rho = rho (D'/D - S'/S - R'/R)``.
-    Returns -1 (and a zero gradient) when the tet is flat or inverted.
-    """
-    ax, ay, az = pa[0] - x[0], pa[1] - x[1], pa[2] - x[2]
-    bx, by, bz = pb[0] - x[0], pb[1] - x[1], pb[2] - x[2]
-    cx, cy, cz = pc[0] - x[0], pc[1] - x[1], pc[2] - x[2]
-    bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
-    cax, cay, caz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
-    abx, aby, abz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-    d = ax * bcx + ay * bcy + az * bcz
-    grad[0] = grad[1] = grad[2] = 0.0
-    if not d > 0.0:
-        return -1.0
-    gx, gy, gz = bcx + cax + abx, bcy + cay + aby, bcz + caz + abz
-    la, lb, lc = (
-        ax * ax + ay * ay + az * az,
-        bx * bx + by * by + bz * bz,
-        cx * cx + cy * cy + cz * cz,
-    )
-    ux = (la * bcx + lb * cax + lc * abx) / (2.0 * d)
-    uy = (la * bcy + lb * cay + lc * aby) / (2.0 * d)
-    uz = (la * bcz + lb * caz + lc * abz) / (2.0 * d)
-    r = np.sqrt(ux * ux + uy * uy + uz * uz)
-    nab = np.sqrt(abx * abx + aby * aby + abz * abz)
-    nbc = np.sqrt(bcx * bcx + bcy * bcy + bcz * bcz)
-    nca = np.sqrt(cax * cax + cay * cay + caz * caz)
-    ng = np.sqrt(gx * gx + gy * gy + gz * gz)
-    s = 0.5 * (nab + nbc + nca + ng)
-    if r <= 0.0 or s <= 0.0 or nab <= 0.0 or nbc <= 0.0 or nca <= 0.0:
-        return -1.0
-    rho = min(3.0 * d / (2.0 * s * r), 1.0)
-    wu = (gx * ux + gy * uy + gz * uz) / (2.0 * d)
-    fr = (2.0 * wu - 1.0) / (r * r)  # dR/dx / R = u * fr
-    # dS/dx: faces (x, pa, pb), (x, pb, pc), (x, pc, pa) with normals ab, bc, ca
-    sx = ((ay - by) * abz - (az - bz) * aby) / nab
-    sy = ((az - bz) * abx - (ax - bx) * abz) / nab
-    sz = ((ax - bx) * aby - (ay - by) * abx) / nab
-    sx += ((by - cy) * bcz - (bz - cz) * bcy) / nbc
-    sy += ((bz - cz) * bcx - (bx - cx) * bcz) / nbc
-    sz += ((bx - cx) * bcy - (by - cy) * bcx) / nbc
-    sx += ((cy - ay) * caz - (cz - az) * cay) / nca
-    sy += ((cz - az) * cax - (cx - ax) * caz) / nca
-    sz += ((cx - ax) * cay - (cy - ay) * cax) / nca
-    inv_s = 0.5 / s  # dA = (p - q) x m / (2 |m|)
-    grad[0] = rho * (-gx / d - sx * inv_s - ux * fr)
-    grad[1] = rho * (-gy / d - sy * inv_s - uy * fr)
-    grad[2] = rho * (-gz / d - sz * inv_s - uz * fr)
-    return rho
-
-
-@numba.njit(cache=True, parallel=True)
-def tet_qualities(
-    points: np.ndarray, tets: np.ndarray, metric: int
-) -> np.ndarray:  # pragma: no cover - compiled
+def tet_qualities(points: FloatArray, tets: IndexArray, metric: int) -> FloatArray:
     """Signed quality of every tet by metric id (see ``METRIC_IDS``)."""
-    m = tets.shape[0]
-    out = np.empty(m)
-    for t in numba.prange(m):
-        out[t] = corner_quality(
-            metric,
-            points[tets[t, 0]],
-            points[tets[t, 1]],
-            points[tets[t, 2]],
-            points[tets[t, 3]],
-        )
-    return out
+    return _core.tet_qualities(points, tets, metric, core.threads())
 
 
-@numba.njit(cache=True)
 def vertex_min(
-    tets: np.ndarray, q: np.ndarray, mask: np.ndarray, n: int
-) -> np.ndarray:  # pragma: no cover - compiled
+    tets: IndexArray, q: FloatArray, mask: npt.NDArray[np.bool_], n: int
+) -> FloatArray:
     """Smallest ``q`` over each vertex's tets with ``mask`` set (inf elsewhere).
 
     ``np.minimum.at(out, tets[mask].ravel(), np.repeat(q[mask], 4))`` without its
     temporaries, and ~30 times faster at 445k tets.
     """
-    out = np.full(n, np.inf)
-    for t in range(tets.shape[0]):
-        if mask[t]:
-            for k in range(4):
-                v = tets[t, k]
-                if q[t] < out[v]:
-                    out[v] = q[t]
-    return out
+    return _core.vertex_min(tets, q, mask, n)
 
 
-@numba.njit(cache=True)
-def fill_stars(flat: np.ndarray, indptr: np.ndarray) -> np.ndarray:  # pragma: no cover
+def fill_stars(flat: IndexArray, indptr: IndexArray) -> IndexArray:
     """Tet of each (vertex, slot) entry, bucketed by vertex (counting sort)."""
-    fill = indptr[:-1].copy()
-    out = np.empty(len(flat), dtype=np.int64)
-    for i in range(len(flat)):
-        v = flat[i]
-        out[fill[v]] = i // 4
-        fill[v] += 1
-    return out
+    return _core.fill_stars(flat, indptr)
 
 
-@numba.njit(cache=True, parallel=True)
-def inverted_and_flat(
-    points: np.ndarray, tets: np.ndarray
-) -> tuple[int, int]:  # pragma: no cover - compiled
+def inverted_and_flat(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
     """Clearly inverted tets (``6 V < -floor``), flat or inverted ones (``<= floor``).
 
     ``floor = 6e-12 * longest edge**3``, as in :func:`invariants.volume_floor`; a
     tet within round-off of zero volume counts as flat, not inverted.
     """
-    m = tets.shape[0]
-    inverted = 0
-    flat = 0
-    for t in numba.prange(m):
-        p0, p1 = points[tets[t, 0]], points[tets[t, 1]]
-        p2, p3 = points[tets[t, 2]], points[tets[t, 3]]
-        vol6 = corner_volume6(p0, p1, p2, p3)
-        floor = 6e-12 * longest_edge2(p0, p1, p2, p3) ** 1.5
-        if vol6 < -floor:
-            inverted += 1
-        if vol6 <= floor:
-            flat += 1
+    inverted, flat = _core.inverted_and_flat(points, tets, core.threads())
     return inverted, flat
 
 
-@numba.njit(cache=True)
 def greedy_colors(
-    indptr: np.ndarray,
-    indices: np.ndarray,
-    tets: np.ndarray,
-    vertex_idx: np.ndarray,
+    indptr: IndexArray,
+    indices: IndexArray,
+    tets: IndexArray,
+    vertex_idx: IndexArray,
     n: int,
-) -> np.ndarray:  # pragma: no cover - compiled
-    colors = np.full(n, -1, dtype=np.int64)
-    mark = np.full(4096, -1, dtype=np.int64)
-    for v in vertex_idx:
-        for j in range(indptr[v], indptr[v + 1]):
-            t = indices[j]
-            for k in range(4):
-                c = colors[tets[t, k]]
-                if c >= 0 and c < 4096:
-                    mark[c] = v
-        c = 0
-        while c < 4096 and mark[c] == v:
-            c += 1
-        colors[v] = c
-    return colors
+) -> IndexArray:
+    """Greedy colour of each of ``vertex_idx`` in that order (-1 for the other
+    vertices): the smallest colour no vertex of its star (CSR ``indptr``,
+    ``indices``) holds yet, so no two vertices of a colour share a tet."""
+    return _core.greedy_colors(indptr, indices, tets, vertex_idx, n)
 
 
 # Columns of :func:`tet_measures`.
@@ -355,10 +79,7 @@ MEASURE_COLUMNS = (
 )
 
 
-@numba.njit(cache=True, parallel=True)
-def tet_measures(
-    points: np.ndarray, tets: np.ndarray
-) -> np.ndarray:  # pragma: no cover - compiled
+def tet_measures(points: FloatArray, tets: IndexArray) -> FloatArray:
     """Every figure ``odt stats`` needs of each tet, in one pass (``MEASURE_COLUMNS``).
 
     Six times the signed volume; the unsigned radius ratio (as
@@ -367,128 +88,16 @@ def tet_measures(
     as :func:`quality.dihedral_angles`); the unsigned mean ratio; the tet's share
     ``|V| sum(l^2) / 20`` of the ODT energy.
     """
-    m = tets.shape[0]
-    out = np.empty((m, 6))
-    for t in numba.prange(m):
-        p = (
-            points[tets[t, 0]],
-            points[tets[t, 1]],
-            points[tets[t, 2]],
-            points[tets[t, 3]],
-        )
-        vol6 = corner_volume6(p[0], p[1], p[2], p[3])
-        nrm = np.empty((4, 3))
-        for k in range(4):
-            # face k omits vertex k, ordered as topology.TET_FACES (outward normals)
-            if k == 0:
-                a, b, c = p[1], p[2], p[3]
-            elif k == 1:
-                a, b, c = p[0], p[3], p[2]
-            elif k == 2:
-                a, b, c = p[0], p[1], p[3]
-            else:
-                a, b, c = p[0], p[2], p[1]
-            ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-            wx, wy, wz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-            nrm[k, 0] = uy * wz - uz * wy
-            nrm[k, 1] = uz * wx - ux * wz
-            nrm[k, 2] = ux * wy - uy * wx
-        lo, hi = np.inf, -np.inf
-        for i in range(4):
-            for j in range(i + 1, 4):
-                cx = nrm[i, 1] * nrm[j, 2] - nrm[i, 2] * nrm[j, 1]
-                cy = nrm[i, 2] * nrm[j, 0] - nrm[i, 0] * nrm[j, 2]
-                cz = nrm[i, 0] * nrm[j, 1] - nrm[i, 1] * nrm[j, 0]
-                dot = (
-                    nrm[i, 0] * nrm[j, 0]
-                    + nrm[i, 1] * nrm[j, 1]
-                    + nrm[i, 2] * nrm[j, 2]
-                )
-                ang = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), -dot)
-                lo = min(lo, ang)
-                hi = max(hi, ang)
-        l2 = 0.0
-        for i in range(4):
-            for j in range(i + 1, 4):
-                l2 += (
-                    (p[i][0] - p[j][0]) ** 2
-                    + (p[i][1] - p[j][1]) ** 2
-                    + (p[i][2] - p[j][2]) ** 2
-                )
-        out[t, 0] = vol6
-        out[t, 1] = max(corner_radius_ratio(p[0], p[1], p[2], p[3]), 0.0)
-        out[t, 2] = lo
-        out[t, 3] = hi
-        out[t, 4] = abs(corner_mean_ratio(p[0], p[1], p[2], p[3]))
-        out[t, 5] = abs(vol6) / 6.0 * l2 / 20.0
-    return out
+    return _core.tet_measures(points, tets, core.threads())
 
 
-@numba.njit(cache=True)
-def best_apex_radius_ratio(
-    pa: np.ndarray, pb: np.ndarray, pc: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """The largest radius ratio any apex gives over the triangle (pa, pb, pc).
+def face_rho_bounds(points: FloatArray, faces: IndexArray) -> FloatArray:
+    """The largest radius ratio any apex gives over each triangle ``faces[i]``
+    (``best_apex_radius_ratio`` of ``csrc/measures.cpp``).
 
-    Gradient ascent (the analytic gradient of :func:`rho_and_gradient`) from
+    Gradient ascent (the analytic gradient of ``rho_and_gradient`` in csrc/tet.hpp) from
     several heights above the centroid, on the side where (x, pa, pb, pc) is
     positive (the mirror apex gives the same ratio); the best end point.  A
     lower bound of the true maximum, tight to the ascent's tolerance.
     """
-    ux, uy, uz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
-    vx, vy, vz = pc[0] - pa[0], pc[1] - pa[1], pc[2] - pa[2]
-    nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    area2 = np.sqrt(nx * nx + ny * ny + nz * nz)
-    if area2 <= 0.0:
-        return 0.0
-    nx, ny, nz = nx / area2, ny / area2, nz / area2
-    # D = (pa - x) . ((pb - x) x (pc - x)) = -((x - pa) . n) |n|: apex below n
-    scale = np.sqrt(max(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz))
-    cx = (pa[0] + pb[0] + pc[0]) / 3.0
-    cy = (pa[1] + pb[1] + pc[1]) / 3.0
-    cz = (pa[2] + pb[2] + pc[2]) / 3.0
-    x = np.empty(3)
-    xt = np.empty(3)
-    g = np.empty(3)
-    gt = np.empty(3)
-    best = 0.0
-    for h in (0.2, 0.5, 0.8, 1.5):
-        x[0], x[1], x[2] = cx - h * scale * nx, cy - h * scale * ny, cz - h * scale * nz
-        q = rho_and_gradient(x, pa, pb, pc, g)
-        if q <= 0.0:
-            continue
-        step = 0.1 * scale
-        for _ in range(200):
-            norm = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-            if norm * scale < 1e-12:
-                break
-            accepted = False
-            while step > 1e-9 * scale:
-                for k in range(3):
-                    xt[k] = x[k] + step * g[k] / norm
-                qt = rho_and_gradient(xt, pa, pb, pc, gt)
-                if qt > q:
-                    x[:] = xt
-                    g[:] = gt
-                    q = qt
-                    accepted = True
-                    step *= 1.5
-                    break
-                step *= 0.5
-            if not accepted:
-                break
-        best = max(best, q)
-    return best
-
-
-@numba.njit(cache=True, parallel=True)
-def face_rho_bounds(
-    points: np.ndarray, faces: np.ndarray
-) -> np.ndarray:  # pragma: no cover - compiled
-    """:func:`best_apex_radius_ratio` of each triangle ``faces[i]``."""
-    out = np.empty(len(faces))
-    for i in numba.prange(len(faces)):
-        out[i] = best_apex_radius_ratio(
-            points[faces[i, 0]], points[faces[i, 1]], points[faces[i, 2]]
-        )
-    return out
+    return _core.face_rho_bounds(points, faces, core.threads())
