@@ -14,6 +14,7 @@ writes files; :mod:`odt_cli.io` does (``read_mesh``, ``write_mesh``).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ def improve(
     options: Any = None,
     *,
     edge_length: float | None = None,
+    embedded: str = "keep",
     size_field: npt.ArrayLike | str | None = None,
     **option_kwargs: Any,
 ) -> Any:
@@ -47,6 +49,11 @@ def improve(
         :class:`~odt_cli.engine.improve.ImproveOptions`).
     edge_length : float, optional
         Target edge length when ``mesh`` is a surface (see :func:`generate`).
+    embedded : {"keep", "ignore"}
+        What the triangles ``mesh`` lists inside the volume are: faces that stay
+        (``"keep"``), or nothing (``"ignore"``: only the boundary and the
+        material interfaces stay, and those triangles are left out of the
+        result).  See ``TetMesh.with_embedded``.
     size_field : (n,) array or str, optional
         A target element size per vertex, or the name of a point-data array of
         ``mesh`` holding one; by default (``sizing="input"``) the input's own
@@ -64,6 +71,12 @@ def improve(
     ------
     InvalidMeshError, MeshReadError
         Not a valid tet mesh (or not a closed surface).
+
+    Warns
+    -----
+    UserWarning
+        With each note of the run (``ImproveResult.notes``), for instance when
+        listed interior triangles hold most of the bad tets.
 
     Examples
     --------
@@ -90,7 +103,11 @@ def improve(
                 f"(the mesh has: {names})"
             )
         size_field = tet_mesh.point_data[size_field]
-    result = run_improve(tet_mesh, options, size_field=size_field)
+    result = run_improve(
+        tet_mesh.with_embedded(embedded), options, size_field=size_field
+    )
+    for note in result.notes.values():
+        warnings.warn(note, UserWarning, stacklevel=2)
     if kind == "tetmesh":
         return result.mesh
     return _export(result.mesh, kind, with_quality=True)

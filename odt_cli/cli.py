@@ -74,6 +74,7 @@ class _Group(click.Group):
     is_eager=True,
     callback=lambda ctx, _param, value: _print_version(ctx, value),
     help="Show the version and exit.",
+    **opt.NO_ENV,  # else ODT_VERSION=1 would print it instead of any command
 )
 @click.option(
     "--debug",
@@ -124,6 +125,10 @@ def _debug(ctx: click.Context) -> bool:
     help="One CSV row per file on stdout.",
     **opt.NO_ENV,
 )
+@opt.plot(
+    "Draw the radius-ratio and dihedral histograms (pooled over the files) and, "
+    "for one file, a mid-plane cut coloured by radius ratio; needs odt[plot]."
+)
 @opt.threshold("Count tets with radius ratio below this.")
 @opt.fail_below(
     "Exit with status 3 if some mesh's minimum radius ratio is lower (one line "
@@ -138,6 +143,7 @@ def stats(
     meshes: tuple[Path, ...],
     as_json: bool,
     as_csv: bool,
+    plot_path: Path | None,
     threshold: float,
     fail_below: float | None,
     jobs: int,
@@ -162,15 +168,26 @@ def stats(
     from .errors import UsageError
     from .tasks import Task
 
+    reports = Reports(
+        json="-" if as_json else None, csv="-" if as_csv else None, plot=plot_path
+    )
     try:
         verbosity = opt.level(ctx, verbose, quiet)
         if as_json and as_csv:
             raise UsageError("--json and --csv cannot both write to stdout")
+        if plot_path is not None:
+            from .batch import require_plotting
+            from .paths import check_reports
+
+            check_reports({"--plot": str(plot_path)}, [(m, m) for m in meshes])
+            require_plotting(plot_path)
         runner = Runner(jobs=jobs, scheduler=scheduler, debug=_debug(ctx))
     except OdtError as err:
         bad_input(err)
-    tasks = [Task("stats", path, threshold=threshold) for path in meshes]
-    reports = Reports(json="-" if as_json else None, csv="-" if as_csv else None)
+    tasks = [
+        Task("stats", path, threshold=threshold, histograms=plot_path is not None)
+        for path in meshes
+    ]
     outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
@@ -208,8 +225,19 @@ def stats(
 )
 @opt.plot(
     "Draw the radius-ratio and dihedral histograms before and after (a batch "
-    "pools its inputs) as an image in the format FILE's suffix names (png, jpg, "
-    "pdf, svg, ...); needs matplotlib."
+    "pools its inputs) and, for one input, a mid-plane cut coloured by radius "
+    "ratio, before and after, as an image in the format FILE's suffix names "
+    "(png, jpg, pdf, svg, ...); needs matplotlib."
+)
+@click.option(
+    "--embedded",
+    type=click.Choice(["keep", "ignore"]),
+    default="keep",
+    show_default=True,
+    help="Triangles the file lists inside the volume: fixed faces (keep), or "
+    "nothing (ignore: only the boundary and material interfaces stay fixed, "
+    "and those triangles are left out of OUT).",
+    **opt.NO_ENV,
 )
 @opt.verbosity("No progress and no table (errors and --fail-below lines only).")
 @click.option(
@@ -247,6 +275,7 @@ def improve(
     json_path: str | None,
     csv_path: str | None,
     plot_path: Path | None,
+    embedded: str,
     verbose: bool,
     quiet: bool,
     overwrite: bool,
@@ -313,6 +342,7 @@ def improve(
             threads=threads or 0,
             overwrite=overwrite,
             histograms=plot_path is not None,
+            embedded=embedded,
             sizing=sizing,
         )
         for src, dst in pairs
@@ -337,8 +367,9 @@ def improve(
     "object per input per line."
 )
 @opt.plot(
-    "Draw the radius-ratio and dihedral histograms of the tets as an image in "
-    "the format FILE's suffix names (png, jpg, pdf, svg, ...); needs matplotlib."
+    "Draw the radius-ratio and dihedral histograms of the tets and, for one "
+    "surface, a mid-plane cut coloured by radius ratio, as an image in the format "
+    "FILE's suffix names (png, jpg, pdf, svg, ...); needs matplotlib."
 )
 @opt.verbosity("No progress and no table (errors only).")
 @click.pass_context

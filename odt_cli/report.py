@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from .engine.cut import CUT_BAD_RHO, quality_cut
 from .engine.quality import (
     HISTOGRAM_EDGES,
     QualitySummary,
@@ -413,27 +414,94 @@ def plot_format(path: Path) -> str:
     return suffix
 
 
-def histogram_png(
+def plot_data(mesh: Any, out: Any = None, *, label: str = "mesh") -> dict[str, Any]:
+    """What ``--plot`` draws of one run, computed where the meshes are.
+
+    Parameters
+    ----------
+    mesh : TetMesh
+        The input (or the only mesh: ``odt stats``, ``odt generate``).
+    out : TetMesh, optional
+        The improved mesh, cut by the same plane as ``mesh``.
+    label : str
+        The cut's title when there is no ``out``.
+
+    Returns
+    -------
+    dict
+        ``before`` (and ``after``): :func:`quality_histograms`; ``cuts``: a list
+        of (label, :func:`quality_cut`) pairs for :func:`quality_plot`.
+    """
+    cut = quality_cut(mesh.points, mesh.tets)
+    data: dict[str, Any] = {"before": quality_histograms(mesh.points[mesh.tets])}
+    if out is None:
+        data["cuts"] = [(label, cut)]
+        return data
+    plane = {"axis": cut["axis"], "offset": cut["offset"]}
+    data["after"] = quality_histograms(out.points[out.tets])
+    data["cuts"] = [
+        ("before", cut),
+        ("after", quality_cut(out.points, out.tets, **plane)),
+    ]
+    return data
+
+
+def quality_plot(
     before: Mapping[str, Sequence[int]],
     after: Mapping[str, Sequence[int]] | None,
     title: str,
     *,
+    cuts: Sequence[tuple[str, Mapping[str, Any]]] = (),
     file_format: str = "png",
 ) -> bytes:
-    """Draw the rho and dihedral histograms, before and after, as image bytes.
+    """Draw the rho and dihedral histograms, before and after, and mesh cuts.
 
-    ``file_format`` is one of :data:`PLOT_FORMATS` (see :func:`plot_format`).
-    Uses matplotlib's Agg backend (no display needed); import errors propagate
-    so the caller can point to ``pip install matplotlib``.
+    Parameters
+    ----------
+    before, after : mapping
+        :func:`quality_histograms` results (``after`` may be ``None``).
+    title : str
+    cuts : sequence of (label, :func:`quality_cut` result)
+        Drawn side by side under the histograms, on one colour scale.
+    file_format : str
+        One of ``PLOT_FORMATS`` (see :func:`plot_format`).
+
+    Returns
+    -------
+    bytes
+        The file's content.  Uses matplotlib's Agg backend (no display needed);
+        import errors propagate so the caller can say how to install it.
     """
     import io
 
     # Figure() needs no pyplot and no display: the Agg canvas is implied
     from matplotlib.figure import Figure  # noqa: TID251 - the one module that may
 
-    fig = Figure(figsize=(10, 4), layout="constrained")
-    ax_rho, ax_dih = fig.subplots(1, 2)
-    series = [("before", before, "#999999")]
+    rows = 2 if cuts else 1
+    fig = Figure(figsize=(10, 4 * rows + (0.5 if cuts else 0)), layout="constrained")
+    grid = fig.add_gridspec(rows, max(len(cuts), 2), height_ratios=[1, 1.3][:rows])
+    ax_rho = fig.add_subplot(grid[0, 0])
+    ax_dih = fig.add_subplot(grid[0, -1])
+    _draw_histograms(ax_rho, ax_dih, before, after)
+    if cuts:
+        mappable = None
+        axes = [fig.add_subplot(grid[1, i]) for i in range(len(cuts))]
+        for ax, (label, cut) in zip(axes, cuts, strict=True):
+            mappable = _draw_cut(ax, label, cut)
+        fig.colorbar(mappable, ax=axes, label="radius ratio of the cut tets")
+    fig.suptitle(title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=file_format, dpi=100, **_reproducible(file_format))
+    return buf.getvalue()
+
+
+def _draw_histograms(
+    ax_rho: Any,
+    ax_dih: Any,
+    before: Mapping[str, Sequence[int]],
+    after: Mapping[str, Sequence[int]] | None,
+) -> None:
+    series = [("before" if after is not None else "tets", before, "#999999")]
     if after is not None:
         series.append(("after", after, "#1f77b4"))
     for label, hist, color in series:
@@ -447,8 +515,8 @@ def histogram_png(
                 edges,
                 label=label,
                 color=color,
-                fill=label == "before",
-                alpha=0.5 if label == "before" else 1.0,
+                fill=color == "#999999",
+                alpha=0.5 if color == "#999999" else 1.0,
                 linewidth=1.5,
             )
     ax_rho.set_xlabel("radius ratio 3 r_in / R_circ (1 = regular)")
@@ -459,12 +527,52 @@ def histogram_png(
     ax_dih.set_yscale("symlog", linthresh=10)
     ax_dih.axvline(np.degrees(np.arccos(1 / 3)), color="k", linewidth=0.5)
     ax_rho.legend(loc="upper left")
-    fig.suptitle(title)
-    buf = io.BytesIO()
-    # PNG: no "Software" entry, so the bytes do not depend on matplotlib's version
-    metadata = {"Software": None} if file_format == "png" else None
-    fig.savefig(buf, format=file_format, dpi=100, metadata=metadata)
-    return buf.getvalue()
+
+
+def _draw_cut(ax: Any, label: str, cut: Mapping[str, Any]) -> Any:
+    """Draw one :func:`quality_cut`; return the collection (for the colour bar)."""
+    from matplotlib.collections import PolyCollection  # noqa: TID251
+
+    triangles = np.asarray(cut["triangles"], dtype=np.float64)
+    rho = np.asarray(cut["rho"], dtype=np.float64)
+    # worst on top: a sliver's thin section is not hidden under its neighbours
+    order = np.argsort(-rho, kind="stable")
+    polys = PolyCollection(
+        triangles[order],
+        array=rho[order],
+        cmap="RdYlGn",
+        edgecolors=(0.2, 0.2, 0.2, 0.35),
+        linewidths=0.15,
+    )
+    polys.set_clim(0.0, 1.0)
+    ax.add_collection(polys)
+    names = "xyz"
+    u, v = cut["uv_axes"]
+    if len(triangles):
+        flat = triangles.reshape(-1, 2)
+        ax.set_xlim(flat[:, 0].min(), flat[:, 0].max())
+        ax.set_ylim(flat[:, 1].min(), flat[:, 1].max())
+    ax.set_aspect("equal")
+    ax.set_xlabel(names[u])
+    ax.set_ylabel(names[v])
+    ax.set_title(
+        f"{label}: cut {names[cut['axis']]} = {cut['offset']:.4g}, "
+        f"{cut['tets']:,} tets, {cut['below']:,} below {CUT_BAD_RHO:g}",
+        fontsize=9,
+    )
+    return polys
+
+
+def _reproducible(file_format: str) -> dict[str, Any]:
+    """savefig arguments that leave out dates and versions where the format has
+    them, so the same mesh draws the same file."""
+    if file_format == "png":
+        return {"metadata": {"Software": None}}
+    if file_format == "pdf":
+        return {"metadata": {"Creator": None, "Producer": None, "CreationDate": None}}
+    if file_format == "svg":
+        return {"metadata": {"Creator": None, "Date": None}}
+    return {}
 
 
 def improve_csv_rows(report: Mapping[str, Any]) -> list[dict[str, Any]]:

@@ -41,7 +41,8 @@ class Task:
     envelope: float = 1e-3
     threads: int = 0  # the kernels' and fTetWild's threads; 0: the default
     overwrite: bool = False
-    histograms: bool = False
+    histograms: bool = False  # and the cut: what --plot draws
+    embedded: str = "keep"  # --embedded: listed interior triangles kept or not
     sizing: str = "input"  # --sizing: input, uniform, a point-data name or a file
     # how to name src and dst in reports, when they were made absolute for
     # workers with another working directory (empty: as they are)
@@ -242,7 +243,7 @@ def _read_input(task: Task, track: Tracker) -> tuple[Any, dict[str, Any] | None]
 
     track.stage("read")
     if task.src.suffix.lower() not in SURFACE_FORMATS:
-        return read_mesh(task.src), None
+        return read_mesh(task.src, embedded=task.embedded), None
     import numpy as np
 
     from .engine.mesh import TetMesh
@@ -305,7 +306,7 @@ def surface_note(surface: dict[str, Any]) -> str:
 def _stats_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.quality import summarize
     from .io import read_mesh
-    from .report import stats_line
+    from .report import plot_data, stats_line
 
     track = Tracker(sink)
     track.stage("read")
@@ -319,6 +320,9 @@ def _stats_file(task: Task, sink: Sink | None) -> Outcome:
         None,
         report=stats_line(summary, task.src_label),
         after=summary,
+        hist=plot_data(mesh, label=Path(task.src_label).name)
+        if task.histograms
+        else None,
         seconds=track.elapsed(),
     )
 
@@ -330,7 +334,7 @@ def _improve_file(task: Task, sink: Sink | None) -> Outcome:
     from .errors import UsageError
     from .io import check_output, write_mesh
     from .paths import same_file
-    from .report import improve_dict, quality_histograms
+    from .report import improve_dict, plot_data
 
     assert task.dst is not None
     # refuse a bad output before any work, so nothing is read, run or written
@@ -357,12 +361,7 @@ def _improve_file(task: Task, sink: Sink | None) -> Outcome:
     out = result.mesh
     track.stage("write")
     write_mesh(out, task.dst, extra_cell_data=cell_quality_arrays(out.points, out.tets))
-    hist = None
-    if task.histograms:
-        hist = {
-            "before": quality_histograms(mesh.points[mesh.tets]),
-            "after": quality_histograms(out.points[out.tets]),
-        }
+    hist = plot_data(mesh, out) if task.histograms else None
     stages = track.done()
     report = improve_dict(
         result,
@@ -393,7 +392,7 @@ def _generate_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.quality import summarize
     from .errors import UsageError
     from .io import SURFACE_FORMATS, check_output, write_mesh
-    from .report import generate_dict, quality_histograms
+    from .report import generate_dict, plot_data
 
     assert task.dst is not None
     check_output(task.dst)
@@ -408,9 +407,8 @@ def _generate_file(task: Task, sink: Sink | None) -> Outcome:
     assert surface is not None
     track.stage("measure")
     summary = summarize(mesh, threshold=task.threshold)
-    hist = None
-    if task.histograms:
-        hist = {"before": quality_histograms(mesh.points[mesh.tets])}
+    label = Path(str(task.dst_label)).name
+    hist = plot_data(mesh, label=label) if task.histograms else None
     track.stage("write")
     write_mesh(mesh, task.dst)
     stages = track.done()
@@ -472,6 +470,7 @@ def run_notes(result: Any) -> dict[str, str]:
             f"with two constrained faces) and {b.face_bound:,} on a constrained "
             f"face so poor that no apex over it reaches {b.threshold:g}"
         )
+    notes.update(result.notes)  # "embedded": listed triangles hold the bad tets
     if result.rolled_back:
         notes["rolled back"] = "; ".join(result.rolled_back)
     if getattr(result, "size", None) is not None:
