@@ -49,6 +49,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import peers  # noqa: E402
+from feature import Feature  # noqa: E402
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -58,26 +59,6 @@ FEATURE_KINDS = ("point", "plane", "axis", "segment")
 # ---------------------------------------------------------------------------
 # Measures (numpy only; the tests call them on synthetic data)
 # ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Feature:
-    """The refined feature of a graded mesh.
-
-    Attributes
-    ----------
-    kind : {"point", "plane", "axis", "segment"}
-        What ``origin`` and ``direction`` describe.
-    origin : tuple of 3 float
-        The point; a point of the plane or the axis; the segment's start.
-    direction : tuple of 3 float
-        Unused for a point; the plane's normal; the axis' direction; the
-        segment's end minus its start (any length except for the segment).
-    """
-
-    kind: str
-    origin: tuple[float, float, float]
-    direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def feature_distances(points: FloatArray, feature: Feature) -> FloatArray:
@@ -159,9 +140,7 @@ def bin_counts(distances: FloatArray, edges: FloatArray) -> NDArray[np.int64]:
     return np.bincount(idx[ok], minlength=len(edges) - 1).astype(np.int64)
 
 
-def size_ratios(
-    before: NDArray[np.integer], after: NDArray[np.integer]
-) -> FloatArray:
+def size_ratios(before: NDArray[np.integer], after: NDArray[np.integer]) -> FloatArray:
     """Size after / before per bin, ``(n_before / n_after) ** (1/3)``.
 
     The bins' volumes do not change, so the vertex density ratio gives the
@@ -498,9 +477,7 @@ def markdown(
         for r in done:
             if r["mesh"] == ref.name:
                 cells = [_fmt(x) for x in r["ratios"]] + pad
-                lines.append(
-                    f"| | {LABELS[r['run']]} | " + " | ".join(cells) + " |"
-                )
+                lines.append(f"| | {LABELS[r['run']]} | " + " | ".join(cells) + " |")
     if drift:
         lines += [
             "",

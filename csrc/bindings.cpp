@@ -5,6 +5,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -17,6 +18,7 @@
 #include "measures.hpp"
 #include "optimize.hpp"
 #include "polish.hpp"
+#include "sizes.hpp"
 #include "stars.hpp"
 #include "removal.hpp"
 #include "sweep.hpp"
@@ -164,7 +166,6 @@ void bind_stars(nb::module_& m) {
       [](const In<index_t, nb::ndim<1>>& flat, const In<index_t, nb::ndim<1>>& indptr) {
         require(indptr.shape(0) >= 1, "fill_stars: indptr needs n + 1 entries");
         const index_t n = static_cast<index_t>(indptr.shape(0)) - 1;
-        require(all_below(flat, n), "fill_stars: a vertex index is out of range");
         const index_t* ip = indptr.data();
         require(ip[0] == 0 && ip[n] == static_cast<index_t>(flat.shape(0)),
                 "fill_stars: indptr must run from 0 to len(flat)");
@@ -174,7 +175,8 @@ void bind_stars(nb::module_& m) {
           nb::gil_scoped_release release;
           ok = odt::fill_stars(vec_view(flat), vec_view(indptr), view);
         }
-        require(ok, "fill_stars: indptr does not match the vertex counts of flat");
+        require(ok, "fill_stars: a vertex is out of range or indptr does not match "
+                "the vertex counts of flat");
         return out;
       },
       nb::arg("flat"), nb::arg("indptr"),
@@ -211,6 +213,28 @@ void bind_stars(nb::module_& m) {
       },
       nb::arg("indptr"), nb::arg("vertex_idx"),
       "Most tets around any of vertex_idx (CSR indptr), at least 1.");
+  m.def(
+      "unique_edges",
+      [](const TetsIn& tets) {
+        const index_t* d = tets.data();
+        const std::size_t count = 4 * tets.shape(0);
+        index_t n = 0;
+        for (std::size_t i = 0; i < count; ++i) {
+          require(d[i] >= 0, "unique_edges: a vertex index is negative");
+          n = std::max(n, d[i] + 1);
+        }
+        std::vector<index_t> edges;
+        {
+          nb::gil_scoped_release release;
+          edges = odt::unique_edges(tets_view(tets), n);
+        }
+        const index_t k = static_cast<index_t>(edges.size() / 2);
+        auto [out, data] = new_mat<index_t>(k, 2);
+        std::copy(edges.begin(), edges.end(), data);
+        return out;
+      },
+      nb::arg("tets"),
+      "(k, 2) int64: every edge of tets once, lower index first, sorted.");
 }
 
 // ------------------------------------------------------------------ optimize
@@ -742,6 +766,42 @@ void bind_sweep(nb::module_& m) {
       "minimiser.");
 }
 
+// --------------------------------------------------------------------- sizes
+void bind_sizes(nb::module_& m) {
+  m.def(
+      "star_sizes",
+      [](const PointsIn& points, const TetsIn& tets) {
+        const auto n = static_cast<index_t>(points.shape(0));
+        for (index_t i = 0; i < 4 * static_cast<index_t>(tets.shape(0)); ++i)
+          require(0 <= tets.data()[i] && tets.data()[i] < n, "star_sizes: tet index out of range");
+        auto [out, view] = new_vec<double>(n);
+        {
+          nb::gil_scoped_release release;
+          odt::star_sizes(points_view(points), tets_view(tets), view);
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"),
+      "Edge of the regular tet of each vertex's mean tet volume (NaN: in no tet).");
+  m.def(
+      "smooth_over_tets",
+      [](const In<double, nb::ndim<1>>& sizes, const TetsIn& tets, int rounds) {
+        const auto n = static_cast<index_t>(sizes.shape(0));
+        for (index_t i = 0; i < 4 * static_cast<index_t>(tets.shape(0)); ++i)
+          require(0 <= tets.data()[i] && tets.data()[i] < n,
+                  "smooth_over_tets: tet index out of range");
+        require(rounds >= 0, "smooth_over_tets: rounds must be >= 0");
+        auto [out, view] = new_vec<double>(n);
+        {
+          nb::gil_scoped_release release;
+          odt::smooth_over_tets(vec_view(sizes), tets_view(tets), rounds, view);
+        }
+        return out;
+      },
+      nb::arg("sizes"), nb::arg("tets"), nb::arg("rounds"),
+      "Rounds of averaging log h over the vertices of each vertex's tets.");
+}
+
 }  // namespace
 
 NB_MODULE(_core, m) {
@@ -751,5 +811,6 @@ NB_MODULE(_core, m) {
   bind_stars(m);
   bind_flips(m);
   bind_sweep(m);
+  bind_sizes(m);
   bind_fallback(m);
 }

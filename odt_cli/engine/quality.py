@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from . import core
 from .mesh import TetMesh
-from .topology import TET_EDGES, TET_FACES
+from .topology import TET_EDGES, TET_FACES, unique_edges
 
 _core = core.load()
 
@@ -217,6 +217,7 @@ class QualitySummary:
 
 HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 
+
 def tet_measure_columns(points: FloatArray, tets: npt.NDArray[np.int64]) -> FloatArray:
     """(m, 6) per-tet figures in the columns of ``kernels.MEASURE_COLUMNS``.
 
@@ -264,14 +265,15 @@ def summarize_arrays(
     One compiled pass (:func:`tet_measure_columns`); the numpy measures of this
     module are the reference it is tested against.
     """
-    from .sizing import unique_edges, vertex_sizes
+    from .sizing import vertex_sizes
 
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]
     edges = unique_edges(tets)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
     per_vertex = vertex_sizes(points, edges)
-    per_vertex = per_vertex[np.isfinite(per_vertex)]  # vertices in no tet
+    # vertices in no tet, or only at coincident points: no size to speak of
+    per_vertex = per_vertex[np.isfinite(per_vertex) & (per_vertex > 0)]
     p5, p95 = np.quantile(per_vertex, [0.05, 0.95]) if len(per_vertex) else (1, 1)
     dih_min, dih_max, mr = meas[:, 2], meas[:, 3], meas[:, 4]
     hist, _ = np.histogram(rho, bins=HISTOGRAM_EDGES)
@@ -300,7 +302,7 @@ def summarize_arrays(
         edge_length_min=float(lengths.min()) if len(lengths) else 0.0,
         edge_length_median=float(np.median(lengths)) if len(lengths) else 0.0,
         edge_length_max=float(lengths.max()) if len(lengths) else 0.0,
-        size_spread=float(p95 / p5) if p5 > 0 else float("inf"),
+        size_spread=float(p95 / p5),  # p5 > 0: finite, valid JSON
     )
 
 

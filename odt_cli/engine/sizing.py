@@ -35,7 +35,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import OdtError
+from odt_cli.errors import OdtError
+
+from . import core
+
+_core = core.load()
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -50,7 +54,7 @@ SIZE_EXPONENT = 2.5
 
 # How hard each cycle corrects the density toward the target sizes (the power of
 # target / current in :func:`corrected_sizes`).
-CONTROL_RATE = 2.0
+CONTROL_RATE = 3.0
 
 # Differences of current from target sizes up to this (in log) are left alone:
 # smaller ones are the smoothed field's residual noise, which ODT should be free
@@ -69,19 +73,8 @@ class SizeFieldError(OdtError, ValueError):
     """A size field does not fit the mesh (length, sign, finiteness)."""
 
 
-def unique_edges(tets: IndexArray) -> IndexArray:
-    """(k, 2) int64: every edge of ``tets`` once, lower index first."""
-    t = np.asarray(tets, dtype=np.int64)
-    a = t[:, [0, 0, 0, 1, 1, 2]].ravel()
-    b = t[:, [1, 2, 3, 2, 3, 3]].ravel()
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    n = int(hi.max()) + 1 if len(hi) else 1
-    keys = np.unique(lo * n + hi)  # one int64 sort, far cheaper than axis=0
-    return np.stack([keys // n, keys % n], axis=1)
-
-
 def vertex_sizes(points: FloatArray, edges: IndexArray) -> FloatArray:
-    """Mean length of each vertex's edges (``edges`` from :func:`unique_edges`)."""
+    """Mean length of each vertex's edges (``edges`` from ``topology.unique_edges``)."""
     n = len(points)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
     total = np.bincount(edges.ravel(), weights=np.repeat(lengths, 2), minlength=n)
@@ -95,16 +88,13 @@ def star_sizes(points: FloatArray, tets: IndexArray) -> FloatArray:
 
     A measure of vertex density (the vertices per unit volume go as ``h^-3``)
     that, unlike edge lengths, does not shrink when the same vertices form
-    better-shaped tets.
+    better-shaped tets.  NaN for a vertex in no tet.  Compiled
+    (``csrc/sizes.cpp``): it runs every cycle.
     """
-    tp = points[tets]
-    vol = np.abs(np.linalg.det(tp[:, 1:] - tp[:, :1])) / 6.0
-    n = len(points)
-    total = np.bincount(tets.ravel(), weights=np.repeat(vol, 4), minlength=n)
-    count = np.bincount(tets.ravel(), minlength=n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = total / count
-    return np.asarray(np.cbrt(6.0 * np.sqrt(2.0) * mean), dtype=np.float64)
+    return _core.star_sizes(  # type: ignore[no-any-return]
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+    )
 
 
 def smooth_over_tets(
@@ -114,17 +104,13 @@ def smooth_over_tets(
 
     A vertex and its neighbours, weighted by the tets they share; geometric
     means keep a grading that is linear in ``log h`` exactly in the interior
-    and damp vertex-to-vertex noise.  Cheap enough to run every cycle.
+    and damp vertex-to-vertex noise.  Compiled (``csrc/sizes.cpp``).
     """
-    n = len(sizes)
-    count = np.bincount(tets.ravel(), minlength=n).astype(np.float64)
-    log_h = np.log(np.maximum(sizes, np.finfo(np.float64).tiny))
-    for _ in range(rounds):
-        per_tet = log_h[tets].mean(axis=1)
-        total = np.bincount(tets.ravel(), weights=np.repeat(per_tet, 4), minlength=n)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            log_h = np.where(count > 0, total / count, log_h)
-    return np.asarray(np.exp(log_h), dtype=np.float64)
+    return _core.smooth_over_tets(  # type: ignore[no-any-return]
+        np.ascontiguousarray(sizes, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+        int(rounds),
+    )
 
 
 def input_sizes(
