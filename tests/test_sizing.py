@@ -264,3 +264,22 @@ def test_size_field_must_fit():
             ImproveOptions(cycles=1, sizing="uniform"),
             size_field=np.ones(mesh.n_points),
         )
+
+
+def test_a_mesh_without_grading_runs_formula_5_exactly():
+    # random_cube's smoothed sizes vary by far less than GRADED_ABOVE: the default
+    # run is the paper's formula (5), bit for bit
+    from odt_cli.engine.sizing import GRADED_ABOVE, is_graded
+
+    mesh = TetMesh.from_arrays(*random_cube(300, seed=4))
+    h = input_sizes(mesh.points, mesh.tets)
+    assert not is_graded(h) and np.quantile(h, 0.95) < GRADED_ABOVE * np.quantile(
+        h, 0.05
+    )
+    runs = [
+        improve(mesh, ImproveOptions(cycles=3, sizing=s)) for s in ("input", "uniform")
+    ]
+    np.testing.assert_array_equal(runs[0].mesh.points, runs[1].mesh.points)
+    np.testing.assert_array_equal(runs[0].mesh.tets, runs[1].mesh.tets)
+    assert not runs[0].size.weighted and not runs[1].size.weighted
+    assert is_graded(input_sizes(graded_cube().points, graded_cube().tets))

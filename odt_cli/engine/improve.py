@@ -58,6 +58,7 @@ from .sizing import (
     check_sizes,
     corrected_sizes,
     input_sizes,
+    is_graded,
     size_report,
     tet_density,
 )
@@ -339,7 +340,9 @@ def improve(
     # the quality phase may also move the boundary vertices that can slide
     q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
     state = order.state(mesh, work_slide)
-    if sizing_name != "uniform":
+    # a field without a grading (a uniform mesh's own sizes) runs formula (5)
+    weighted = sizing_name != "uniform" and is_graded(target)
+    if weighted:
         state.sizes = target[order.perm]
         # the sizes the density starts from: the target, measured on the input
         # the way the cycles measure the mesh (a user's field keeps its own)
@@ -469,7 +472,11 @@ def improve(
         boundary_shift=float(shift.max()) if len(shift) else 0.0,
         notes=result_notes(bad),
         size=size_report(
-            (mesh.points, mesh.tets), (final.points, final.tets), target, sizing_name
+            (mesh.points, mesh.tets),
+            (final.points, final.tets),
+            target,
+            sizing_name,
+            weighted,
         ),
     )
 

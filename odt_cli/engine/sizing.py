@@ -63,6 +63,13 @@ CONTROL_RATE = 3.0
 # 0.969-1.031 -> 0.960-1.033).
 DEAD_BAND = 0.015
 
+# A field whose sizes vary by less than this across the mesh (95th over 5th
+# percentile of the smoothed sizes) has no grading to keep: its weights would
+# carry only the residual noise of the estimate, so the run takes formula (5)
+# itself.  Uniform Gmsh meshes measure 1.05-1.12, the graded test meshes 2.9-10
+# and the shared real meshes 2.0-2.3 (tinyBoxt 1.05).
+GRADED_ABOVE = 1.25
+
 # A vertex "moved in size" when h_after / h_target leaves [1/(1+x), 1+x].
 SIZE_MOVED = 0.10
 
@@ -146,6 +153,12 @@ def corrected_sizes(
     return np.asarray(out / np.median(out), dtype=np.float64)
 
 
+def is_graded(sizes: FloatArray) -> bool:
+    """Whether a size field carries a grading worth keeping (:data:`GRADED_ABOVE`)."""
+    lo, hi = np.quantile(sizes, [0.05, 0.95])
+    return bool(hi > GRADED_ABOVE * lo)
+
+
 def check_sizes(sizes: npt.ArrayLike, n_points: int, source: str) -> FloatArray:
     """Return ``sizes`` as a (n,) float64 array, or raise :class:`SizeFieldError`.
 
@@ -205,6 +218,9 @@ class SizeReport:
     ratio_p95: float
     moved_share: float
     moved_above: float = SIZE_MOVED
+    # whether the moves were density-weighted (False: the field was not graded,
+    # or sizing="uniform", and formula (5) ran as printed)
+    weighted: bool = False
 
     def as_dict(self) -> dict[str, object]:
         """Return the ``size`` object of the ``--json`` report."""
@@ -216,6 +232,7 @@ def size_report(
     after: tuple[FloatArray, IndexArray],
     target: FloatArray,
     sizing: str,
+    weighted: bool = False,
 ) -> SizeReport:
     """Compare the sizes of ``after`` (points, tets) with ``target``.
 
@@ -233,4 +250,5 @@ def size_report(
         ratio_p5=float(lo),
         ratio_p95=float(hi),
         moved_share=float(np.count_nonzero(moved) / max(1, len(ratio))),
+        weighted=weighted,
     )
