@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
@@ -59,7 +59,7 @@ class Runner:
 
     def run(
         self, tasks: Sequence[Task], on_event: OnEvent | None = None
-    ) -> Iterator[tuple[int, Outcome]]:
+    ) -> Generator[tuple[int, Outcome], None, None]:
         """Yield ``(index, outcome)`` for every task, as each finishes.
 
         ``on_event(index, event)`` gets the tasks' stage and cycle events (not
@@ -85,7 +85,7 @@ class Runner:
 
     def _processes(
         self, tasks: Sequence[Task], workers: int, on_event: OnEvent | None
-    ) -> Iterator[tuple[int, Outcome]]:
+    ) -> Generator[tuple[int, Outcome], None, None]:
         import concurrent.futures as cf
         import multiprocessing
 
@@ -122,7 +122,9 @@ class Runner:
         self.pool = None
         pool.shutdown()
 
-    def _dask(self, tasks: Sequence[Task]) -> Iterator[tuple[int, Outcome]]:
+    def _dask(
+        self, tasks: Sequence[Task]
+    ) -> Generator[tuple[int, Outcome], None, None]:
         from distributed import as_completed
 
         # absolute paths: a worker has its own working directory (and, in

@@ -488,7 +488,7 @@ def quality_plot(
         axes = [fig.add_subplot(grid[1, i]) for i in range(len(cuts))]
         for ax, (label, cut) in zip(axes, cuts, strict=True):
             mappable = _draw_cut(ax, label, cut)
-        fig.colorbar(mappable, ax=axes, label="radius ratio of the cut tets")
+        fig.colorbar(mappable, ax=axes, label="radius ratio of the cut tets")  # type: ignore[arg-type]
     fig.suptitle(title)
     buf = io.BytesIO()
     fig.savefig(buf, format=file_format, dpi=100, **_reproducible(file_format))
@@ -538,7 +538,7 @@ def _draw_cut(ax: Any, label: str, cut: Mapping[str, Any]) -> Any:
     # worst on top: a sliver's thin section is not hidden under its neighbours
     order = np.argsort(-rho, kind="stable")
     polys = PolyCollection(
-        triangles[order],
+        triangles[order],  # type: ignore[arg-type]  # an (k, 3, 2) array is a sequence
         array=rho[order],
         cmap="RdYlGn",
         edgecolors=(0.2, 0.2, 0.2, 0.35),

@@ -24,7 +24,7 @@ _threads: int | None = None
 def load() -> ModuleType:
     """Return the ``_core`` extension, or raise :class:`CoreMissingError`."""
     try:
-        from . import _core
+        from . import _core  # type: ignore[attr-defined]  # built by pip install
     except ImportError as err:
         py = f"{sys.version_info.major}.{sys.version_info.minor}"
         raise CoreMissingError(
