@@ -196,7 +196,7 @@ def _init_worker(threads: int, explicit: bool, debug: bool, events: Any) -> None
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_terminate)
-    for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS"):  # before numba loads
+    for name in ("OMP_NUM_THREADS",):  # before numpy's BLAS starts its threads
         if explicit:
             os.environ[name] = str(threads)
         else:

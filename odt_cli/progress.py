@@ -47,32 +47,6 @@ class Event:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def kernels_cached() -> bool:
-    """Whether numba's cache holds the Delaunay flip kernel (false on a first run,
-    or after an upgrade: every numba kernel then compiles, about a minute in all).
-
-    True (no note) when numba is not importable or no numba kernel is left (the
-    C++ core compiles at install).
-    """
-    try:
-        import numba  # noqa: F401
-
-        from .engine.retriangulate import _delaunay_kernel  # type: ignore[attr-defined]
-    except ImportError:
-        return True
-    cache: Any = getattr(_delaunay_kernel, "_cache", None)  # numba's FunctionCache
-    try:
-        return Path(cache._cache_file._index_path).exists()
-    except AttributeError:  # another numba's layout: no note rather than a crash
-        return True
-
-
-COMPILE_NOTE = (
-    "first run: compiling the engine's kernels (about a minute, once; later runs "
-    "load them from numba's cache)"
-)
-
-
 def cycle_text(info: dict[str, Any], total: int, verbosity: int) -> str:
     """``cycle 3/10 (0.41 s): min 0.0123, mean 0.6543`` (and, with -v, counts)."""
     text = (
@@ -130,7 +104,6 @@ class Display:
         self.cycles = cycles
         self.batch = batch
         self.inputs = [_Input(Path(label).name) for label in labels]
-        self.noted = False
         self.progress: Any = None
         self.overall: Any = None
         self.done = 0
@@ -196,10 +169,6 @@ class Display:
         if ev.kind == "stage":
             self._end_stage(state, ev.elapsed)
             state.stage, state.group, state.since = ev.name, ev.group, ev.elapsed
-            if ev.name == "setup" and not self.noted:
-                self.noted = True
-                if not kernels_cached():
-                    self.note(COMPILE_NOTE)
             if ev.info.get("announce"):
                 self.note(f"{state.label}: {ev.info['announce']}")
             self._update(state, self._label(ev.name, ev.group))

@@ -12,7 +12,6 @@ a queue to it from a worker process), and times each stage for the report's
 from __future__ import annotations
 
 import os
-import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -176,8 +175,6 @@ def perform(task: Task, sink: Sink | None = None) -> Outcome:
     if task.threads <= 0:
         return TASKS[task.kind](task, sink)
     core.set_threads(task.threads)
-    if "numba" not in sys.modules:  # read when numba loads (while it stays)
-        os.environ["NUMBA_NUM_THREADS"] = str(task.threads)
     try:
         return TASKS[task.kind](task, sink)
     finally:

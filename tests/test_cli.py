@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from odt_cli import cli, progress
+from odt_cli import cli
 from odt_cli.io import read_mesh, write_mesh
 
 from .conftest import SAMPLES, carved_two_region, random_cube
@@ -194,26 +194,13 @@ def test_sample_meshes_are_readable():
             assert (np.linalg.det(tp[:, 1:] - tp[:, :1]) >= 0).all()
 
 
-@pytest.mark.parametrize(
-    ("cached", "extra", "noted"),
-    [(False, (), True), (True, (), False), (False, ("--quiet",), False)],
-)
-def test_first_run_says_the_kernels_compile(
-    small_msh, tmp_path, monkeypatch, cached, extra, noted
-):
-    monkeypatch.setattr(progress, "kernels_cached", lambda: cached)
+def test_no_run_compiles_anything(small_msh, tmp_path):
+    # the kernels are compiled at install: a run says nothing of compiling and
+    # loads no JIT compiler
+    import sys
+
     out = tmp_path / "out.vtu"
-    result = invoke("improve", str(small_msh), str(out), "--cycles", "1", *extra)
+    result = invoke("improve", str(small_msh), str(out), "--cycles", "1")
     assert result.exit_code == 0, result.stderr
-    assert ("compiling the engine's kernels" in result.stderr) == noted
-    assert "compiling" not in result.stdout
-
-
-def test_kernels_cached_finds_numba_s_index_of_a_compiled_kernel():
-    retri = pytest.importorskip("odt_cli.engine.retriangulate")
-    if not hasattr(retri, "_delaunay_kernel"):
-        pytest.skip("the flip kernels are compiled C++: nothing compiles at run time")
-    mesh = carved_two_region(200, seed=3)
-    retri.flip_to_delaunay(mesh.points, mesh.tets, mesh.locked_faces)
-    assert retri._delaunay_kernel.signatures
-    assert progress.kernels_cached()  # numba wrote (or had) its index file
+    assert "compil" not in result.stderr
+    assert "numba" not in sys.modules and "llvmlite" not in sys.modules

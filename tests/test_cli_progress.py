@@ -193,14 +193,6 @@ def test_improve_a_surface_has_a_tetrahedralise_stage(tmp_path):
     assert stages["tetrahedralise"] > 0
 
 
-def test_no_compile_note_without_numba(small, tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "numba", None)  # import numba fails
-    assert progress.kernels_cached()  # so: nothing to say, and no crash
-    result = invoke("improve", str(small), str(tmp_path / "o.vtu"), "--cycles", "1")
-    assert result.exit_code == 0, result.stderr
-    assert "compiling" not in result.stderr
-
-
 # ------------------------------------------------------------------ terminal
 def run_on_a_terminal(*args: str) -> tuple[int, str, str]:
     """Run ``odt`` with stderr on a pseudo-terminal; (status, stdout, terminal)."""
