@@ -193,26 +193,34 @@ bool weighted_step(Points points, const std::vector<Link>& link, index_t n,
   return std::isfinite(d[0]) && std::isfinite(d[1]) && std::isfinite(d[2]);
 }
 
+// The ODT step of vertex v (relative to x) and its star's box: formula (5)
+// when density is empty, else the weighted minimiser; false when the vertex
+// stays.  link and rho are the caller's scratch; n gets the star's size.
+bool vertex_step(Points points, Tets tets, Vec<const index_t> indptr,
+                 Vec<const index_t> indices, Vec<const double> density, index_t v,
+                 std::vector<Link>& link, std::vector<double>& rho, index_t& n,
+                 double d[3], double lo[3], double hi[3]) {
+  n = gather_link(tets, indptr, indices, v, link);
+  const double* x = points[v];
+  if (density.n == 0) return uniform_step(points, link, n, x, d, lo, hi);
+  if (static_cast<index_t>(rho.size()) < n) rho.resize(static_cast<std::size_t>(n));
+  const index_t start = indptr[v];
+  for (index_t j = 0; j < n; ++j) rho[static_cast<std::size_t>(j)] = density[indices[start + j]];
+  return weighted_step(points, link, n, x, rho.data(), d, lo, hi);
+}
+
 // One vertex: its step, the container test, volumes, optional guard (odt.py's
 // _sweep_vertex).  Moves points[v] in place when legal; returns the outcome.
 std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
                          Vec<const index_t> indices, Vec<const double> density,
                          index_t v, const SweepOptions& opts, std::vector<Link>& link,
                          std::vector<double>& rho) {
-  const index_t n = gather_link(tets, indptr, indices, v, link);
+  index_t n = 0;
+  double d[3], lo[3], hi[3];
+  if (!vertex_step(points, tets, indptr, indices, density, v, link, rho, n, d, lo, hi))
+    return STAYED;
   double* x = points[v];
   const double vx = x[0], vy = x[1], vz = x[2];
-  double d[3], lo[3], hi[3];
-  bool ok;
-  if (density.n == 0) {
-    ok = uniform_step(points, link, n, x, d, lo, hi);
-  } else {
-    if (static_cast<index_t>(rho.size()) < n) rho.resize(static_cast<std::size_t>(n));
-    const index_t start = indptr[v];
-    for (index_t j = 0; j < n; ++j) rho[static_cast<std::size_t>(j)] = density[indices[start + j]];
-    ok = weighted_step(points, link, n, x, rho.data(), d, lo, hi);
-  }
-  if (!ok) return STAYED;
   // step 2a: the container (bounding box of the star's outer vertices)
   if (!(lo[0] <= d[0] && d[0] <= hi[0] && lo[1] <= d[1] && d[1] <= hi[1] &&
         lo[2] <= d[2] && d[2] <= hi[2]))
@@ -288,19 +296,11 @@ void odt_targets(Points points, Tets tets, Vec<const index_t> indptr,
         thread_local std::vector<Link> link;
         thread_local std::vector<double> rho;
         const index_t v = vertex_idx[i];
-        const index_t n = gather_link(tets, indptr, indices, v, link);
-        const double* x = points[v];
+        index_t n = 0;
         double d[3] = {0.0, 0.0, 0.0}, lo[3], hi[3];
-        bool ok;
-        if (density.n == 0) {
-          ok = uniform_step(points, link, n, x, d, lo, hi);
-        } else {
-          if (static_cast<index_t>(rho.size()) < n) rho.resize(static_cast<std::size_t>(n));
-          for (index_t j = 0; j < n; ++j)
-            rho[static_cast<std::size_t>(j)] = density[indices[indptr[v] + j]];
-          ok = weighted_step(points, link, n, x, rho.data(), d, lo, hi);
-        }
-        for (int c = 0; c < 3; ++c) out[3 * i + c] = x[c] + (ok ? d[c] : 0.0);
+        const bool ok =
+            vertex_step(points, tets, indptr, indices, density, v, link, rho, n, d, lo, hi);
+        for (int c = 0; c < 3; ++c) out[3 * i + c] = points[v][c] + (ok ? d[c] : 0.0);
       },
       256);
 }

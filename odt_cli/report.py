@@ -229,13 +229,9 @@ def render_improve(
             console.width,
         )
     )
-    # the sizes' line last, under the quality lines
-    size = (extra or {}).get("sizes")
+    # in the order given (tasks.run_notes puts the sizes' line last)
     for key, value in (extra or {}).items():
-        if key != "sizes":
-            console.print(f"{key}: {_esc(value)}", highlight=False, soft_wrap=True)
-    if size:
-        console.print(f"sizes: {_esc(size)}", highlight=False, soft_wrap=True)
+        console.print(f"{key}: {_esc(value)}", highlight=False, soft_wrap=True)
 
 
 def _esc(text: str) -> str:

@@ -470,7 +470,7 @@ def run_notes(result: Any) -> dict[str, str]:
     notes.update(result.notes)  # "embedded": listed triangles hold the bad tets
     if result.rolled_back:
         notes["rolled back"] = "; ".join(result.rolled_back)
-    if getattr(result, "size", None) is not None:
+    if result.size is not None:  # last: printed under the other notes
         from .report import size_line
 
         notes["sizes"] = size_line(result.size)
