@@ -1,7 +1,8 @@
-// The only file that includes nanobind: it checks each array's dtype, shape and
-// contiguity, turns it into a view (arrays.hpp), releases the GIL and calls the
-// kernel.  One bind_<concern> function per csrc/<concern>.cpp, each in its own
-// block below; new output arrays are allocated here and handed to numpy.
+// With bind_topology.cpp, the only file that includes nanobind: it checks each
+// array's dtype, shape and contiguity, turns it into a view (arrays.hpp), releases
+// the GIL and calls the kernel.  One bind_<concern> function per
+// csrc/<concern>.cpp, each in its own block below; new output arrays are
+// allocated here (bind_util.hpp) and handed to numpy.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
@@ -12,6 +13,7 @@
 #include <vector>
 
 #include "arrays.hpp"
+#include "bind_util.hpp"
 #include "fallback.hpp"
 #include "flip_loops.hpp"
 #include "flip_predicates.hpp"
@@ -28,57 +30,7 @@ using odt::index_t;
 
 namespace {
 
-template <typename T, typename... Shape>
-using In = nb::ndarray<const T, nb::numpy, nb::c_contig, nb::device::cpu, Shape...>;
-template <typename T, typename... Shape>
-using InOut = nb::ndarray<T, nb::numpy, nb::c_contig, nb::device::cpu, Shape...>;
-template <typename T>
-using Out = nb::ndarray<nb::numpy, T>;
-
-using PointsIn = In<double, nb::shape<-1, 3>>;
-using PointsInOut = InOut<double, nb::shape<-1, 3>>;
-using TetsIn = In<index_t, nb::shape<-1, 4>>;
-using FacesIn = In<index_t, nb::shape<-1, 3>>;
-
-[[maybe_unused]] odt::Points points_view(const PointsIn& a) {
-  return {const_cast<double*>(a.data()), static_cast<index_t>(a.shape(0))};
-}
-[[maybe_unused]] odt::Points points_view(PointsInOut& a) {
-  return {a.data(), static_cast<index_t>(a.shape(0))};
-}
-[[maybe_unused]] odt::Tets tets_view(const TetsIn& a) {
-  return {const_cast<index_t*>(a.data()), static_cast<index_t>(a.shape(0))};
-}
-[[maybe_unused]] odt::Faces faces_view(const FacesIn& a) {
-  return {const_cast<index_t*>(a.data()), static_cast<index_t>(a.shape(0))};
-}
-template <typename T>
-odt::Vec<const T> vec_view(const In<T, nb::ndim<1>>& a) {
-  return {a.data(), static_cast<index_t>(a.shape(0))};
-}
-
-// A new 1-D numpy array of n elements, owned by the returned object.
-template <typename T>
-std::pair<Out<T>, odt::Vec<T>> new_vec(index_t n) {
-  T* data = new T[static_cast<std::size_t>(n > 0 ? n : 1)];
-  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
-  Out<T> arr(data, {static_cast<std::size_t>(n)}, owner);
-  return {arr, odt::Vec<T>{data, n}};
-}
-
-// A new row-major 2-D numpy array (rows, cols), owned by the returned object.
-template <typename T>
-std::pair<Out<T>, T*> new_mat(index_t rows, std::size_t cols) {
-  const std::size_t count = static_cast<std::size_t>(rows > 0 ? rows : 0) * cols;
-  T* data = new T[count > 0 ? count : 1];
-  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
-  Out<T> arr(data, {static_cast<std::size_t>(rows), cols}, owner);
-  return {arr, data};
-}
-
-[[maybe_unused]] void require(bool ok, const std::string& what) {
-  if (!ok) throw std::invalid_argument(what);
-}
+using namespace odt::bind;  // In, TetsIn, new_vec, require, ... (bind_util.hpp)
 
 // ------------------------------------------------------------------ measures
 void bind_measures(nb::module_& m) {
@@ -804,6 +756,8 @@ void bind_sizes(nb::module_& m) {
 
 }  // namespace
 
+void bind_topology(nb::module_& m);  // bind_topology.cpp
+
 NB_MODULE(_core, m) {
   m.doc() = "odt's compiled kernels (C++17); see csrc/ for one file per concern.";
   bind_measures(m);
@@ -813,4 +767,5 @@ NB_MODULE(_core, m) {
   bind_sweep(m);
   bind_sizes(m);
   bind_fallback(m);
+  bind_topology(m);
 }

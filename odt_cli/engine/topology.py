@@ -24,6 +24,18 @@ BoolArray = npt.NDArray[np.bool_]
 TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
 TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
 
+# Exact int64 face keys need n_points**3 < 2**63 (:func:`face_keys`).
+MAX_KEY_POINTS = 2_097_151
+
+# Bits of :func:`face_kinds`.
+FACE_BOUNDARY = 1  # no tet across
+FACE_INTERFACE = 2  # the tet across is of another region
+FACE_LISTED = 4  # its key is among the keys given (embedded triangles)
+
+# Status bits of :func:`match_faces`.
+REPEATED_VERTEX = 1  # a tet lists one vertex twice
+SHARED_FACE = 2  # a face of three or more tets, or one tet listed twice
+
 
 def face_keys(faces: IndexArray, n_points: int) -> npt.NDArray[np.int64]:
     """Return one int64 key per triangle, independent of its vertex order.
@@ -45,11 +57,50 @@ def face_keys(faces: IndexArray, n_points: int) -> npt.NDArray[np.int64]:
     ValueError
         If ``n_points`` is too large for exact int64 keys (over 2 million).
     """
-    if n_points >= 2_097_151:
-        raise ValueError(f"face keys need fewer than 2097151 points, got {n_points}")
+    check_key_range(n_points)
     s = np.sort(np.asarray(faces, dtype=np.int64), axis=1)
     n = np.int64(max(n_points, 1))
     return (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+
+
+def check_key_range(n_points: int) -> None:
+    """Raise ``ValueError`` if ``n_points`` is too many for exact face keys."""
+    if n_points >= MAX_KEY_POINTS:
+        raise ValueError(
+            f"face keys need fewer than {MAX_KEY_POINTS} points, got {n_points}"
+        )
+
+
+def match_faces(tets: IndexArray, n_points: int) -> tuple[IndexArray, int]:
+    """Pair the faces of ``tets``: their neighbours, and whether the mesh is manifold.
+
+    One pass in the compiled core (``csrc/topology.cpp``): the ``4 m`` local
+    faces are bucketed by their smallest vertex and each bucket is sorted by the
+    other two, so equal faces meet; about ten times the speed of sorting face
+    keys in numpy, and the same result for any thread count.
+
+    Parameters
+    ----------
+    tets : (m, 4) int64
+        Vertex indices in ``0 .. n_points - 1``.
+    n_points : int
+
+    Returns
+    -------
+    neighbors : (m, 4) int64
+        As :func:`tet_neighbors`.
+    status : int
+        ``REPEATED_VERTEX`` if a tet lists a vertex twice, ``SHARED_FACE`` if a
+        face has three or more tets or a tet is listed twice; 0 for a valid mesh.
+
+    Raises
+    ------
+    ValueError
+        If a vertex index is outside ``0 .. n_points - 1``.
+    """
+    t = np.ascontiguousarray(tets, dtype=np.int64).reshape(-1, 4)
+    neighbors, status = _core.match_faces(t, int(n_points), core.threads())
+    return neighbors, int(status)
 
 
 def tet_neighbors(tets: IndexArray, n_points: int) -> IndexArray:
@@ -65,20 +116,10 @@ def tet_neighbors(tets: IndexArray, n_points: int) -> IndexArray:
     neighbors : (m, 4) int64
         ``neighbors[t, k]`` shares the face of ``t`` that omits local vertex ``k``.
         A face used by more than two tets (non-manifold input) pairs only two of
-        them; ``TetMesh.from_arrays`` refuses such meshes.
+        them: the first (by tet, then local face) with the second, each later one
+        with the one before; ``TetMesh.from_arrays`` refuses such meshes.
     """
-    m = len(tets)
-    keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points)
-    # any sort order pairs the two uses of a face (quicksort: 2.5x a stable one)
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
-    same = sorted_keys[1:] == sorted_keys[:-1]
-    neighbors = np.full(4 * m, -1, dtype=np.int64)
-    a = order[:-1][same]
-    b = order[1:][same]
-    neighbors[a] = b // 4
-    neighbors[b] = a // 4
-    return neighbors.reshape(m, 4)
+    return match_faces(tets, n_points)[0]
 
 
 def boundary_faces(tets: IndexArray, neighbors: IndexArray) -> IndexArray:
@@ -131,17 +172,97 @@ def locked_face_mask(
     -------
     locked : (m, 4) bool
     """
-    locked = neighbors < 0
-    inner = ~locked
-    t, k = np.nonzero(inner)
-    locked[t, k] = regions[t] != regions[neighbors[t, k]]
-    if len(constrained_keys):
-        keys = face_keys(tets[:, TET_FACES].reshape(-1, 3), n_points).reshape(-1, 4)
-        # a binary search per face (np.isin sorts all 4 m keys: 3x slower)
-        ck = np.unique(constrained_keys)
-        at = np.minimum(np.searchsorted(ck, keys), len(ck) - 1)
-        locked |= ck[at] == keys
-    return locked
+    keys = np.unique(np.asarray(constrained_keys, dtype=np.int64))
+    return face_kinds(tets, neighbors, regions, keys, n_points) != 0
+
+
+def face_kinds(
+    tets: IndexArray,
+    neighbors: IndexArray,
+    regions: IndexArray,
+    sorted_keys: npt.NDArray[np.int64],
+    n_points: int,
+) -> npt.NDArray[np.int8]:
+    """Return what each local face is, as bits: boundary, interface, listed.
+
+    One compiled pass (``csrc/topology.cpp``, a binary search per face for the
+    listed ones), from which ``TetMesh`` derives its locked, embedded-only and
+    interface faces.
+
+    Parameters
+    ----------
+    tets : (m, 4) int64
+    neighbors : (m, 4) int64
+        From :func:`tet_neighbors`.
+    regions : (m,) int64
+    sorted_keys : (k,) int64
+        Sorted :func:`face_keys` of the listed triangles (may be empty).
+    n_points : int
+
+    Returns
+    -------
+    kinds : (m, 4) int8
+        ``FACE_BOUNDARY`` (no tet across), ``FACE_INTERFACE`` (the tet across is
+        of another region), plus ``FACE_LISTED`` (the face's key is in
+        ``sorted_keys``).
+
+    Raises
+    ------
+    ValueError
+        If ``sorted_keys`` is not sorted, or is not empty and ``n_points`` is
+        too large for exact keys.
+    """
+    if len(sorted_keys):
+        check_key_range(n_points)
+    return _core.face_kinds(  # type: ignore[no-any-return]
+        np.ascontiguousarray(tets, dtype=np.int64),
+        np.ascontiguousarray(neighbors, dtype=np.int64),
+        np.ascontiguousarray(regions, dtype=np.int64),
+        np.ascontiguousarray(sorted_keys, dtype=np.int64),
+        int(n_points),
+        core.threads(),
+    )
+
+
+def vertex_masks(
+    tets: IndexArray, face_mask: BoolArray, n_points: int
+) -> tuple[BoolArray, BoolArray]:
+    """Return which vertices are in a tet, and which are on a face of ``face_mask``
+    (one compiled pass).
+
+    Parameters
+    ----------
+    tets : (m, 4) int64
+    face_mask : (m, 4) bool
+        Local faces, as ``locked_face_mask`` gives them.
+    n_points : int
+
+    Returns
+    -------
+    used_mask : (n,) bool
+    on_face_mask : (n,) bool
+    """
+    marks = _core.vertex_marks(
+        np.ascontiguousarray(tets, dtype=np.int64),
+        np.ascontiguousarray(face_mask, dtype=np.bool_),
+        int(n_points),
+    )
+    return (marks & 1).astype(bool), (marks & 2).astype(bool)
+
+
+def sorted_faces(tets: IndexArray, face_mask: BoolArray) -> IndexArray:
+    """Return the local faces of ``face_mask`` once each, vertices and rows sorted.
+
+    ``np.unique(np.sort(faces, axis=1), axis=0)`` of the masked faces, compiled.
+
+    Returns
+    -------
+    faces : (k, 3) int64
+    """
+    return _core.masked_faces(  # type: ignore[no-any-return]
+        np.ascontiguousarray(tets, dtype=np.int64),
+        np.ascontiguousarray(face_mask, dtype=np.bool_),
+    )
 
 
 def color_class_arrays(

@@ -1,0 +1,148 @@
+// Bindings of the topology and check kernels (topology.cpp, checks.cpp): each
+// checks its arrays' shapes and index ranges, releases the GIL and calls the
+// kernel.  Registered by bindings.cpp's NB_MODULE.
+#include <algorithm>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "bind_util.hpp"
+#include "checks.hpp"
+#include "topology.hpp"
+
+namespace nb = nanobind;
+using namespace odt::bind;
+
+namespace {
+
+using MaskIn = In<bool, nb::shape<-1, 4>>;
+
+// Every entry of data[0, count) in [lo, hi).  (The message is built only on
+// failure: a std::string per entry costs ten times the scan.)
+bool all_within(const index_t* data, std::size_t count, index_t lo, index_t hi) {
+  bool ok = true;
+  for (std::size_t i = 0; i < count; ++i) ok &= data[i] >= lo && data[i] < hi;
+  return ok;
+}
+
+void require_vertices_below(const char* name, const TetsIn& tets, index_t n) {
+  if (!all_within(tets.data(), 4 * tets.shape(0), 0, n))
+    require(false, std::string(name) + ": tets use a point index outside 0.." +
+                       std::to_string(n - 1));
+}
+
+void require_mask(const char* name, const TetsIn& tets, const MaskIn& mask) {
+  require(mask.shape(0) == tets.shape(0),
+          std::string(name) + ": face_mask needs one row per tet");
+}
+
+}  // namespace
+
+void bind_topology(nb::module_& m) {
+  m.def(
+      "match_faces",
+      [](const TetsIn& tets, index_t n, int threads) {
+        // the bucket keys pack two vertex indices as b * n + c
+        require(n >= 0 && n <= (index_t{1} << 31),
+                "match_faces: n must be in 0..2**31");
+        require_vertices_below("match_faces", tets, n);
+        const auto rows = static_cast<index_t>(tets.shape(0));
+        auto [out, data] = new_mat<index_t>(rows, 4);
+        int status = 0;
+        {
+          nb::gil_scoped_release release;
+          status = odt::match_faces(tets_view(tets), n, odt::Tets{data, rows}, threads);
+        }
+        return nb::make_tuple(out, status);
+      },
+      nb::arg("tets"), nb::arg("n"), nb::arg("threads") = 1,
+      "(neighbors (m, 4) int64, status): the tet across each local face (-1 on "
+      "the boundary), and bit 1 if a tet repeats a vertex, bit 2 if a face has "
+      "more than two tets or a tet is listed twice.");
+  m.def(
+      "face_kinds",
+      [](const TetsIn& tets, const TetsIn& neighbors, const In<index_t, nb::ndim<1>>& regions,
+         const In<index_t, nb::ndim<1>>& sorted_keys, index_t n, int threads) {
+        const auto rows = static_cast<index_t>(tets.shape(0));
+        require(static_cast<index_t>(neighbors.shape(0)) == rows &&
+                    static_cast<index_t>(regions.shape(0)) == rows,
+                "face_kinds: neighbors and regions need one row per tet");
+        if (!all_within(neighbors.data(), 4 * neighbors.shape(0), -1, rows))
+          require(false, "face_kinds: neighbors must lie in -1.." + std::to_string(rows - 1));
+        const index_t* keys = sorted_keys.data();
+        const auto n_keys = static_cast<index_t>(sorted_keys.shape(0));
+        require(std::is_sorted(keys, keys + n_keys), "face_kinds: sorted_keys must be sorted");
+        require(n_keys == 0 || (n >= 0 && n < 2097151),
+                "face_kinds: exact face keys need fewer than 2097151 points");
+        auto [out, data] = new_mat<std::int8_t>(rows, 4);
+        {
+          nb::gil_scoped_release release;
+          odt::face_kinds(tets_view(tets), tets_view(neighbors), vec_view(regions),
+                          vec_view(sorted_keys), n, data, threads);
+        }
+        return out;
+      },
+      nb::arg("tets"), nb::arg("neighbors"), nb::arg("regions"), nb::arg("sorted_keys"),
+      nb::arg("n"), nb::arg("threads") = 1,
+      "(m, 4) int8 bits per local face: 1 boundary, 2 interface (regions differ), "
+      "4 listed (its face key is in sorted_keys).");
+  m.def(
+      "vertex_marks",
+      [](const TetsIn& tets, const MaskIn& face_mask, index_t n) {
+        require_mask("vertex_marks", tets, face_mask);
+        require_vertices_below("vertex_marks", tets, n);
+        auto [out, view] = new_vec<std::int8_t>(n);
+        {
+          nb::gil_scoped_release release;
+          odt::vertex_marks(tets_view(tets), face_mask.data(), view);
+        }
+        return out;
+      },
+      nb::arg("tets"), nb::arg("face_mask"), nb::arg("n"),
+      "(n,) int8 per vertex: bit 1 in a tet, bit 2 on a local face of face_mask.");
+  m.def(
+      "masked_faces",
+      [](const TetsIn& tets, const MaskIn& face_mask) {
+        require_mask("masked_faces", tets, face_mask);
+        std::vector<index_t> rows;
+        {
+          nb::gil_scoped_release release;
+          rows = odt::masked_faces(tets_view(tets), face_mask.data());
+        }
+        auto [out, data] = new_mat<index_t>(static_cast<index_t>(rows.size() / 3), 3);
+        std::copy(rows.begin(), rows.end(), data);
+        return out;
+      },
+      nb::arg("tets"), nb::arg("face_mask"),
+      "(k, 3) int64: the local faces of face_mask once, vertices sorted, rows sorted.");
+  m.def(
+      "orientation_signs",
+      [](const PointsIn& points, const TetsIn& tets, int threads) {
+        require_vertices_below("orientation_signs", tets,
+                               static_cast<index_t>(points.shape(0)));
+        auto [out, view] = new_vec<std::int8_t>(static_cast<index_t>(tets.shape(0)));
+        {
+          nb::gil_scoped_release release;
+          odt::orientation_signs(points_view(points), tets_view(tets), view, threads);
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("threads") = 1,
+      "(m,) int8: +1 / -1 where the sign of each tet's determinant is certain, 0 "
+      "where it is too close to zero to tell.");
+  m.def(
+      "volumes_and_flat",
+      [](const PointsIn& points, const TetsIn& tets, int threads) {
+        require_vertices_below("volumes_and_flat", tets,
+                               static_cast<index_t>(points.shape(0)));
+        auto [out, view] = new_vec<double>(static_cast<index_t>(tets.shape(0)));
+        std::int64_t flat = 0;
+        {
+          nb::gil_scoped_release release;
+          flat = odt::volumes_and_flat(points_view(points), tets_view(tets), view, threads);
+        }
+        return nb::make_tuple(out, flat);
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("threads") = 1,
+      "(signed volumes (m,), count of tets with volume <= 1e-12 longest edge^3).");
+}

@@ -1,0 +1,195 @@
+#include "topology.hpp"
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cstddef>
+#include <memory>
+
+#include "parallel.hpp"
+
+namespace odt {
+
+namespace {
+
+// Local face k omits vertex k (topology.TET_FACES; the order of its three
+// vertices does not matter here).
+constexpr int FACE[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
+
+inline void sort3(index_t& a, index_t& b, index_t& c) {
+  if (a > b) std::swap(a, b);
+  if (b > c) std::swap(b, c);
+  if (a > b) std::swap(a, b);
+}
+
+// One use of a face by a tet: the face's two larger vertices as lo * n + hi
+// (the smallest is the bucket), and the face's number 4 t + k.
+struct FaceUse {
+  index_t key;
+  index_t face;
+  bool operator<(const FaceUse& o) const {
+    return key < o.key || (key == o.key && face < o.face);
+  }
+};
+
+}  // namespace
+
+int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
+  const index_t m = tets.n;
+  const auto un = static_cast<std::size_t>(n);
+  // A counting sort of the 4 m face uses by their smallest vertex, in parallel
+  // over W fixed blocks of tets: block w counts its faces per vertex, the
+  // counts become each block's slots, block w fills them.  (The face that omits
+  // a tet's smallest vertex starts at the second smallest, the others at the
+  // smallest.)
+  const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
+  const index_t chunk = (m + W - 1) / W;
+  std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
+  std::vector<int> repeated(static_cast<std::size_t>(W), 0);
+  parallel_for(
+      0, W, threads,
+      [&](index_t w) {
+        auto& count = slot[static_cast<std::size_t>(w)];
+        count.assign(un, 0);
+        int rep = 0;
+        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
+          const index_t* q = tets[t];
+          int lo = 0;
+          for (int k = 1; k < 4; ++k)
+            if (q[k] < q[lo]) lo = k;
+          index_t second = -1;
+          for (int k = 0; k < 4; ++k)
+            if (k != lo && (second < 0 || q[k] < second)) second = q[k];
+          rep |= q[0] == q[1] || q[0] == q[2] || q[0] == q[3] || q[1] == q[2] ||
+                 q[1] == q[3] || q[2] == q[3];
+          count[static_cast<std::size_t>(q[lo])] += 3;
+          count[static_cast<std::size_t>(second)] += 1;
+        }
+        repeated[static_cast<std::size_t>(w)] = rep;
+      },
+      1);
+  std::vector<index_t> start(un + 1, 0);
+  for (std::size_t v = 0; v < un; ++v) {
+    index_t at = start[v];
+    for (auto& count : slot) {
+      const index_t c = count[v];
+      count[v] = at;
+      at += c;
+    }
+    start[v + 1] = at;
+  }
+  // not value-initialised: every slot is written below
+  std::unique_ptr<FaceUse[]> uses(new FaceUse[static_cast<std::size_t>(4 * m)]);
+  parallel_for(
+      0, W, threads,
+      [&](index_t w) {
+        auto& fill = slot[static_cast<std::size_t>(w)];
+        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
+          const index_t* q = tets[t];
+          for (int k = 0; k < 4; ++k) {
+            index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+            sort3(a, b, c);
+            uses[static_cast<std::size_t>(fill[static_cast<std::size_t>(a)]++)] = {
+                b * n + c, 4 * t + k};
+          }
+        }
+      },
+      1);
+  slot.clear();
+  slot.shrink_to_fit();
+  // each bucket sorted by (key, face): the same order for any thread count;
+  // every face is in one bucket, so the writes are disjoint
+  std::atomic<int> shared{0};
+  index_t* nb = neighbors.data;
+  parallel_for(0, n, threads, [&](index_t v) {
+    FaceUse* lo = uses.get() + start[static_cast<std::size_t>(v)];
+    FaceUse* hi = uses.get() + start[static_cast<std::size_t>(v) + 1];
+    std::sort(lo, hi);
+    for (FaceUse* run = lo; run != hi;) {
+      FaceUse* end = run + 1;
+      while (end != hi && end->key == run->key) ++end;
+      if (end - run == 1) {
+        nb[run->face] = -1;
+      } else {
+        // the first with the second, every later one with the one before
+        nb[run->face] = (run + 1)->face / 4;
+        for (FaceUse* u = run + 1; u != end; ++u) nb[u->face] = (u - 1)->face / 4;
+        if (end - run > 2) shared.fetch_or(SHARED_FACE, std::memory_order_relaxed);
+      }
+      run = end;
+    }
+  });
+  uses.reset();
+  // a tet with one neighbour across two faces shares their four vertices with
+  // it: the same tet listed twice (or a repeated vertex, flagged above)
+  parallel_for(0, m, threads, [&](index_t t) {
+    const index_t* u = neighbors[t];
+    for (int i = 0; i < 4; ++i)
+      for (int j = i + 1; j < 4; ++j)
+        if (u[i] >= 0 && u[i] == u[j])
+          shared.fetch_or(SHARED_FACE, std::memory_order_relaxed);
+  });
+  int status = shared.load();
+  for (const int rep : repeated)
+    if (rep) status |= REPEATED_VERTEX;
+  return status;
+}
+
+void face_kinds(Tets tets, Tets neighbors, Vec<const index_t> regions,
+                Vec<const index_t> sorted_keys, index_t n, std::int8_t* out,
+                int threads) {
+  const index_t base = std::max<index_t>(n, 1);
+  const index_t* keys_lo = sorted_keys.data;
+  const index_t* keys_hi = sorted_keys.data + sorted_keys.n;
+  parallel_for(0, tets.n, threads, [&](index_t t) {
+    const index_t* q = tets[t];
+    for (int k = 0; k < 4; ++k) {
+      const index_t across = neighbors[t][k];
+      std::int8_t kind = 0;
+      if (across < 0)
+        kind = FACE_BOUNDARY;
+      else if (regions[t] != regions[across])
+        kind = FACE_INTERFACE;
+      if (sorted_keys.n) {
+        index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+        sort3(a, b, c);
+        if (std::binary_search(keys_lo, keys_hi, (a * base + b) * base + c))
+          kind |= FACE_LISTED;
+      }
+      out[4 * t + k] = kind;
+    }
+  });
+}
+
+void vertex_marks(Tets tets, const bool* face_mask, Vec<std::int8_t> out) {
+  std::fill(out.data, out.data + out.n, std::int8_t{0});
+  for (index_t t = 0; t < tets.n; ++t) {
+    const index_t* q = tets[t];
+    for (int k = 0; k < 4; ++k) out[q[k]] |= 1;
+    for (int k = 0; k < 4; ++k) {
+      if (!face_mask[4 * t + k]) continue;
+      for (int j = 0; j < 3; ++j) out[q[FACE[k][j]]] |= 2;
+    }
+  }
+}
+
+std::vector<index_t> masked_faces(Tets tets, const bool* face_mask) {
+  std::vector<std::array<index_t, 3>> rows;
+  for (index_t t = 0; t < tets.n; ++t) {
+    const index_t* q = tets[t];
+    for (int k = 0; k < 4; ++k) {
+      if (!face_mask[4 * t + k]) continue;
+      index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+      sort3(a, b, c);
+      rows.push_back({a, b, c});
+    }
+  }
+  std::sort(rows.begin(), rows.end());
+  rows.erase(std::unique(rows.begin(), rows.end()), rows.end());
+  std::vector<index_t> out;
+  out.reserve(3 * rows.size());
+  for (const auto& r : rows) out.insert(out.end(), r.begin(), r.end());
+  return out;
+}
+
+}  // namespace odt
