@@ -130,12 +130,18 @@ def test_match_faces_refuses_vertices_out_of_range():
         topology.match_faces(np.array([[0, 1, 2, 4]]), 4)
 
 
-def test_from_arrays_caches_the_neighbors_of_its_oriented_tets():
+def test_from_arrays_keeps_the_face_kinds_of_its_oriented_tets():
     points, tets = random_cube(300, seed=4)  # scipy's mixed orientation
     mesh = TetMesh.from_arrays(points, tets)
     assert mesh.n_reoriented > 0
-    assert "neighbors" in mesh.__dict__
-    assert np.array_equal(mesh.neighbors, numpy_neighbors(mesh.tets, mesh.n_points))
+    # the kinds come from the neighbours of the re-oriented tets; the neighbours
+    # themselves are not kept, and match when asked for
+    assert "face_kinds" in mesh.__dict__ and "neighbors" not in mesh.__dict__
+    nbr = numpy_neighbors(mesh.tets, mesh.n_points)
+    assert np.array_equal(mesh.neighbors, nbr)
+    assert np.array_equal(mesh.face_kinds, np.where(nbr < 0, 1, 0).astype(np.int8))
+    t, k = np.nonzero(nbr < 0)
+    assert np.array_equal(mesh.boundary_faces, mesh.tets[t[:, None], TET_FACES[k]])
 
 
 # ---------------------------------------------------------------- face kinds
@@ -215,10 +221,12 @@ def test_constrained_faces_and_vertex_masks_match_numpy():
     assert none.shape == (0, 3)
 
 
-def test_ignoring_the_listed_faces_keeps_the_neighbors():
+def test_ignoring_the_listed_faces_keeps_the_other_kinds():
     mesh, _ = listed_mesh()
     plain = mesh.with_embedded("ignore")
-    assert plain.__dict__["neighbors"] is mesh.neighbors
+    assert "face_kinds" in plain.__dict__
+    fresh = TetMesh.from_arrays(mesh.points, mesh.tets, regions=mesh.regions)
+    assert np.array_equal(plain.face_kinds, fresh.face_kinds)
     assert plain.embedded_face_count == 0
     assert np.array_equal(plain.locked_faces, mesh.face_kinds & 3 != 0)
 

@@ -6,13 +6,18 @@ that passed and says so.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
+from . import core
 from .boundary import slide_violations
 from .mesh import TetMesh
 from .optimize import SlideConstraints
 from .quality import signed_volumes
 from .topology import TET_EDGES, face_keys
+
+_core = core.load()
 
 VOLUME_RTOL = 1e-9
 
@@ -38,6 +43,36 @@ def volumes_and_flat(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, 
         vol[lo : lo + CHUNK] = v
         flat += int(np.count_nonzero(v <= volume_floor(tp)))
     return vol, flat
+
+
+# The volumes of the meshes checked against (``before``): a run that checks every
+# cycle measures its input once.  Meshes are frozen, so a cached value stays true.
+_BEFORE: weakref.WeakKeyDictionary[TetMesh, tuple[np.ndarray, int]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def compiled_volumes_and_flat(
+    points: np.ndarray, tets: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """:func:`volumes_and_flat` in one compiled pass (``csrc/checks.cpp``).
+
+    The volumes are the triple product's, which differs from numpy's LU
+    determinant in the last bits; the flat count uses the same floor.
+    """
+    vol, flat = _core.volumes_and_flat(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(tets, dtype=np.int64),
+        core.threads(),
+    )
+    return vol, int(flat)
+
+
+def _before_volumes(mesh: TetMesh) -> tuple[np.ndarray, int]:
+    hit = _BEFORE.get(mesh)
+    if hit is None:
+        hit = _BEFORE[mesh] = compiled_volumes_and_flat(mesh.points, mesh.tets)
+    return hit
 
 
 def _sliding_allowance(mesh: TetMesh, slide: SlideConstraints | None) -> float:
@@ -90,8 +125,8 @@ def violations(
             np.count_nonzero((after.points[fixed] != before.points[fixed]).any(axis=1))
         )
         problems.append(f"{n_moved} constrained vertices moved")
-    vol_after, flat_after = volumes_and_flat(after.points, after.tets)
-    vol_before, flat_before = volumes_and_flat(before.points, before.tets)
+    vol_after, flat_after = compiled_volumes_and_flat(after.points, after.tets)
+    vol_before, flat_before = _before_volumes(before)
     if (vol_after < 0).any():
         problems.append(f"{int(np.count_nonzero(vol_after < 0))} inverted tets")
     if flat_after > flat_before:

@@ -232,7 +232,12 @@ class TetMesh:
             point_data={k: np.array(v) for k, v in (point_data or {}).items()},
             n_reoriented=int(negative.sum()),
         )
-        mesh.__dict__["neighbors"] = nbr  # the cached property, computed already
+        # the face kinds from the neighbours at hand: every later use of the
+        # topology (locks, counts, boundary) starts from them, and the mesh need
+        # not keep the neighbours (8 bytes a face) for it
+        mesh.__dict__["face_kinds"] = topology.face_kinds(
+            tet_arr, nbr, reg, mesh.embedded_keys, n
+        )
         return mesh
 
     # ----------------------------------------------------------------- sizes
@@ -255,7 +260,8 @@ class TetMesh:
     @cached_property
     def boundary_faces(self) -> IndexArray:
         """(k, 3) int64: faces with a single tet, outward-oriented."""
-        return topology.boundary_faces(self.tets, self.neighbors)
+        t, k = np.nonzero(self.face_kinds & topology.FACE_BOUNDARY)
+        return self.tets[t[:, None], topology.TET_FACES[k]]  # as topology's
 
     @cached_property
     def vertex_stars(self) -> tuple[IndexArray, IndexArray]:
@@ -272,9 +278,15 @@ class TetMesh:
     @cached_property
     def face_kinds(self) -> npt.NDArray[np.int8]:
         """(m, 4) int8: what each local face is (``topology.face_kinds`` bits:
-        boundary, interface, listed), from which the face masks below derive."""
+        boundary, interface, listed), from which the face masks below derive.
+
+        From the cached neighbours if there are any, else from neighbours it
+        does not keep."""
+        nbr = self.__dict__.get("neighbors")
+        if nbr is None:
+            nbr = topology.tet_neighbors(self.tets, self.n_points)
         return topology.face_kinds(
-            self.tets, self.neighbors, self.regions, self.embedded_keys, self.n_points
+            self.tets, nbr, self.regions, self.embedded_keys, self.n_points
         )
 
     @cached_property
@@ -310,7 +322,8 @@ class TetMesh:
     def embedded_face_count(self) -> int:
         """Number of listed triangles inside the volume that only the listing
         locks (see ``embedded_only_faces``)."""
-        return int(np.count_nonzero(self.embedded_only_faces)) // 2
+        listed = self.face_kinds == topology.FACE_LISTED  # embedded_only_faces
+        return int(np.count_nonzero(listed)) // 2
 
     @cached_property
     def locked_faces(self) -> BoolArray:
@@ -384,6 +397,9 @@ class TetMesh:
         for name in _TETS_ONLY:  # same tets: what depends on them alone carries
             if name in self.__dict__:
                 out.__dict__[name] = self.__dict__[name]
+        if "face_kinds" in self.__dict__:  # the same faces, none of them listed
+            kinds = self.face_kinds & (topology.FACE_BOUNDARY | topology.FACE_INTERFACE)
+            out.__dict__["face_kinds"] = kinds.astype(np.int8)
         return out
 
     def with_points(self, points: npt.ArrayLike) -> TetMesh:

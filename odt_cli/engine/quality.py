@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from . import core
 from .mesh import TetMesh
-from .topology import TET_EDGES, TET_FACES, unique_edges
+from .topology import FACE_BOUNDARY, TET_EDGES, TET_FACES, unique_edges
 
 _core = core.load()
 
@@ -306,6 +306,13 @@ def summarize_arrays(
     )
 
 
+def _distinct(values: npt.NDArray[np.int64]) -> int:
+    """``len(np.unique(values))``, without its sort when all are equal."""
+    if len(values) == 0 or values.min() == values.max():
+        return min(len(values), 1)
+    return len(np.unique(values))
+
+
 def summarize(mesh: TetMesh, *, threshold: float = 0.01) -> QualitySummary:
     """Measure a :class:`TetMesh`; ``inverted`` counts tets stored negatively."""
     return summarize_arrays(
@@ -313,8 +320,8 @@ def summarize(mesh: TetMesh, *, threshold: float = 0.01) -> QualitySummary:
         mesh.tets,
         threshold=threshold,
         inverted=mesh.n_reoriented,
-        boundary_faces=int(np.count_nonzero(mesh.neighbors < 0)),
-        regions=len(np.unique(mesh.regions)),
+        boundary_faces=int(np.count_nonzero(mesh.face_kinds & FACE_BOUNDARY)),
+        regions=_distinct(mesh.regions),
         interface_faces=mesh.interface_face_count,
         embedded_faces=mesh.embedded_face_count,
         free_vertices=int(np.count_nonzero(mesh.free_vertex_mask)),

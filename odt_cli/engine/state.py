@@ -18,7 +18,7 @@ import numpy.typing as npt
 from .kernels import METRIC_IDS, tet_qualities
 from .mesh import TetMesh
 from .optimize import SlideConstraints
-from .topology import locality_order
+from .topology import locality_order, tet_neighbors
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -88,14 +88,14 @@ class WorkOrder:
     def state(self, mesh: TetMesh, slide: SlideConstraints | None) -> State:
         inv = np.empty_like(self.perm)
         inv[self.perm] = np.arange(len(self.perm))
-        tet_inv = np.empty_like(self.tet_order)
-        tet_inv[self.tet_order] = np.arange(len(self.tet_order))
-        nbr = mesh.neighbors[self.tet_order]
+        tets = inv[mesh.tets[self.tet_order]]
         return State(
             points=mesh.points[self.perm],
-            tets=inv[mesh.tets[self.tet_order]],
+            tets=tets,
             locked=mesh.locked_faces[self.tet_order],
-            neighbors=np.where(nbr >= 0, tet_inv[np.maximum(nbr, 0)], -1),
+            # matched afresh in the working order (cache-friendly there) rather
+            # than renumbered from the input's, which the mesh then need not keep
+            neighbors=tet_neighbors(tets, len(self.perm)),
             parent=self.tet_order.copy(),
             slide=slide,
         )
