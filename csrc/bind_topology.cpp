@@ -60,6 +60,29 @@ void bind_topology(nb::module_& m) {
       "the boundary), and bit 1 if a tet repeats a vertex, bit 2 if a face has "
       "more than two tets or a tet is listed twice.");
   m.def(
+      "unique_edges",
+      [](const TetsIn& tets, int threads) {
+        const index_t* d = tets.data();
+        const std::size_t count = 4 * tets.shape(0);
+        index_t n = 0;
+        bool negative = false;
+        for (std::size_t i = 0; i < count; ++i) {
+          negative |= d[i] < 0;
+          n = std::max(n, d[i] + 1);
+        }
+        require(!negative, "unique_edges: a vertex index is negative");
+        std::vector<index_t> edges;
+        {
+          nb::gil_scoped_release release;
+          edges = odt::unique_edges(tets_view(tets), n, threads);
+        }
+        auto [out, data] = new_mat<index_t>(static_cast<index_t>(edges.size() / 2), 2);
+        std::copy(edges.begin(), edges.end(), data);
+        return out;
+      },
+      nb::arg("tets"), nb::arg("threads") = 1,
+      "(k, 2) int64: every edge of tets once, lower index first, sorted.");
+  m.def(
       "face_kinds",
       [](const TetsIn& tets, const TetsIn& neighbors, const In<index_t, nb::ndim<1>>& regions,
          const In<index_t, nb::ndim<1>>& sorted_keys, index_t n, int threads) {
@@ -74,6 +97,7 @@ void bind_topology(nb::module_& m) {
         require(std::is_sorted(keys, keys + n_keys), "face_kinds: sorted_keys must be sorted");
         require(n_keys == 0 || (n >= 0 && n < 2097151),
                 "face_kinds: exact face keys need fewer than 2097151 points");
+        require_vertices_below("face_kinds", tets, n);
         auto [out, data] = new_mat<std::int8_t>(rows, 4);
         {
           nb::gil_scoped_release release;
@@ -145,4 +169,18 @@ void bind_topology(nb::module_& m) {
       },
       nb::arg("points"), nb::arg("tets"), nb::arg("threads") = 1,
       "(signed volumes (m,), count of tets with volume <= 1e-12 longest edge^3).");
+  m.def(
+      "stable_order",
+      [](const In<index_t, nb::ndim<1>>& keys, index_t n) {
+        require(n >= 0 && all_within(keys.data(), keys.shape(0), 0, n),
+                "stable_order: keys must lie in 0..n-1");
+        auto [out, view] = new_vec<index_t>(static_cast<index_t>(keys.shape(0)));
+        {
+          nb::gil_scoped_release release;
+          odt::stable_order(vec_view(keys), n, view);
+        }
+        return out;
+      },
+      nb::arg("keys"), nb::arg("n"),
+      "np.argsort(keys, kind='stable') for keys in 0..n-1 (a counting sort).");
 }

@@ -67,6 +67,13 @@ std::pair<Out<T>, T*> new_mat(index_t rows, std::size_t cols) {
   return {arr, data};
 }
 
+// (The const char* overload keeps a check inside a loop from building a
+// std::string per call: a literal longer than 15 characters is a heap
+// allocation, which made the index checks of unique_edges and star_sizes cost
+// more than the kernels.)
+inline void require(bool ok, const char* what) {
+  if (!ok) throw std::invalid_argument(what);
+}
 inline void require(bool ok, const std::string& what) {
   if (!ok) throw std::invalid_argument(what);
 }

@@ -165,28 +165,6 @@ void bind_stars(nb::module_& m) {
       },
       nb::arg("indptr"), nb::arg("vertex_idx"),
       "Most tets around any of vertex_idx (CSR indptr), at least 1.");
-  m.def(
-      "unique_edges",
-      [](const TetsIn& tets) {
-        const index_t* d = tets.data();
-        const std::size_t count = 4 * tets.shape(0);
-        index_t n = 0;
-        for (std::size_t i = 0; i < count; ++i) {
-          require(d[i] >= 0, "unique_edges: a vertex index is negative");
-          n = std::max(n, d[i] + 1);
-        }
-        std::vector<index_t> edges;
-        {
-          nb::gil_scoped_release release;
-          edges = odt::unique_edges(tets_view(tets), n);
-        }
-        const index_t k = static_cast<index_t>(edges.size() / 2);
-        auto [out, data] = new_mat<index_t>(k, 2);
-        std::copy(edges.begin(), edges.end(), data);
-        return out;
-      },
-      nb::arg("tets"),
-      "(k, 2) int64: every edge of tets once, lower index first, sorted.");
 }
 
 // ------------------------------------------------------------------ optimize

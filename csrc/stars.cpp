@@ -39,36 +39,6 @@ void greedy_colors(Vec<const index_t> indptr, Vec<const index_t> indices, Tets t
   }
 }
 
-std::vector<index_t> unique_edges(Tets tets, index_t n) {
-  static constexpr int ends[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
-  std::vector<index_t> start(static_cast<std::size_t>(n) + 1, 0);
-  for (index_t t = 0; t < tets.n; ++t)
-    for (const auto& e : ends)
-      ++start[static_cast<std::size_t>(std::min(tets[t][e[0]], tets[t][e[1]])) + 1];
-  for (index_t v = 0; v < n; ++v) start[v + 1] += start[v];
-  // hi of every edge use, bucketed by lo
-  std::vector<index_t> hi(static_cast<std::size_t>(6 * tets.n));
-  std::vector<index_t> fill(start.begin(), start.end() - 1);
-  for (index_t t = 0; t < tets.n; ++t) {
-    for (const auto& e : ends) {
-      const index_t a = tets[t][e[0]], b = tets[t][e[1]];
-      hi[static_cast<std::size_t>(fill[std::min(a, b)]++)] = std::max(a, b);
-    }
-  }
-  std::vector<index_t> out;
-  out.reserve(static_cast<std::size_t>(tets.n) * 3);  // ~1.2 edges per tet, twice
-  for (index_t v = 0; v < n; ++v) {
-    auto lo = hi.begin() + start[v], end = hi.begin() + start[v + 1];
-    std::sort(lo, end);
-    for (auto it = lo; it != end; ++it) {
-      if (it != lo && *it == *(it - 1)) continue;
-      out.push_back(v);
-      out.push_back(*it);
-    }
-  }
-  return out;
-}
-
 index_t largest_star(Vec<const index_t> indptr, Vec<const index_t> vertex_idx) {
   index_t out = 1;
   for (index_t i = 0; i < vertex_idx.n; ++i) {

@@ -20,12 +20,6 @@ bool fill_stars(Vec<const index_t> flat, Vec<const index_t> indptr, Vec<index_t>
 void greedy_colors(Vec<const index_t> indptr, Vec<const index_t> indices, Tets tets,
                    Vec<const index_t> vertex_idx, Vec<index_t> colors);
 
-// Every edge of tets once as (lo, hi), lo <= hi, sorted by lo then hi (the
-// order of np.unique of lo * n + hi); indices in [0, n).  A counting sort on
-// lo, then each bucket sorted and deduplicated: linear in the tets but for the
-// small per-vertex sorts.
-std::vector<index_t> unique_edges(Tets tets, index_t n);
-
 // Most tets around any of vertex_idx (CSR indptr), at least 1: the size of the
 // per-vertex scratch of the colour-class drivers.
 index_t largest_star(Vec<const index_t> indptr, Vec<const index_t> vertex_idx);

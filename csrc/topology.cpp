@@ -135,12 +135,104 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   return status;
 }
 
+std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
+  static constexpr int ENDS[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+  const index_t m = tets.n;
+  const auto un = static_cast<std::size_t>(n);
+  // the higher end of the 6 m edge uses, bucketed by the lower by a counting
+  // sort over W fixed blocks of tets (as match_faces)
+  const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
+  const index_t chunk = (m + W - 1) / W;
+  std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
+  parallel_for(
+      0, W, threads,
+      [&](index_t w) {
+        auto& count = slot[static_cast<std::size_t>(w)];
+        count.assign(un, 0);
+        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
+          for (const auto& e : ENDS)
+            ++count[static_cast<std::size_t>(std::min(tets[t][e[0]], tets[t][e[1]]))];
+      },
+      1);
+  std::vector<index_t> start(un + 1, 0);
+  for (std::size_t v = 0; v < un; ++v) {
+    index_t at = start[v];
+    for (auto& count : slot) {
+      const index_t c = count[v];
+      count[v] = at;
+      at += c;
+    }
+    start[v + 1] = at;
+  }
+  std::unique_ptr<index_t[]> hi(new index_t[static_cast<std::size_t>(6 * m)]);
+  parallel_for(
+      0, W, threads,
+      [&](index_t w) {
+        auto& fill = slot[static_cast<std::size_t>(w)];
+        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
+          for (const auto& e : ENDS) {
+            const index_t a = tets[t][e[0]], b = tets[t][e[1]];
+            hi[static_cast<std::size_t>(fill[static_cast<std::size_t>(std::min(a, b))]++)] =
+                std::max(a, b);
+          }
+        }
+      },
+      1);
+  slot.clear();
+  // each bucket deduplicated (a stamp per vertex, one array per block of
+  // buckets) and sorted in place; unique[v] = how many it keeps
+  std::vector<index_t> unique(un + 1, 0);
+  const index_t V = std::max<index_t>(1, std::min<index_t>(threads, n / 4096));
+  const index_t vchunk = (n + V - 1) / V;
+  parallel_for(
+      0, V, threads,
+      [&](index_t w) {
+        std::vector<index_t> stamp(un, -1);
+        for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
+          index_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
+          const index_t len = start[static_cast<std::size_t>(v) + 1] - start[static_cast<std::size_t>(v)];
+          index_t kept = 0;
+          for (index_t i = 0; i < len; ++i) {
+            index_t& seen = stamp[static_cast<std::size_t>(lo[i])];
+            if (seen == v) continue;
+            seen = v;
+            lo[kept++] = lo[i];
+          }
+          std::sort(lo, lo + kept);
+          unique[static_cast<std::size_t>(v) + 1] = kept;
+        }
+      },
+      1);
+  for (std::size_t v = 0; v < un; ++v) unique[v + 1] += unique[v];
+  std::vector<index_t> out(static_cast<std::size_t>(2 * unique[un]));
+  parallel_for(0, n, threads, [&](index_t v) {
+    const index_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
+    index_t* dst = out.data() + 2 * unique[static_cast<std::size_t>(v)];
+    const index_t kept = unique[static_cast<std::size_t>(v) + 1] - unique[static_cast<std::size_t>(v)];
+    for (index_t i = 0; i < kept; ++i) {
+      dst[2 * i] = v;
+      dst[2 * i + 1] = lo[i];
+    }
+  });
+  return out;
+}
+
 void face_kinds(Tets tets, Tets neighbors, Vec<const index_t> regions,
                 Vec<const index_t> sorted_keys, index_t n, std::int8_t* out,
                 int threads) {
   const index_t base = std::max<index_t>(n, 1);
   const index_t* keys_lo = sorted_keys.data;
   const index_t* keys_hi = sorted_keys.data + sorted_keys.n;
+  // the vertices of the listed faces: a face with one vertex off them is not
+  // listed, and most faces need no binary search (a key names its vertices,
+  // each below n; a key naming another vertex matches no face)
+  std::vector<char> on_listed(static_cast<std::size_t>(n), 0);
+  for (index_t i = 0; i < sorted_keys.n; ++i) {
+    const index_t key = sorted_keys[i];
+    const index_t v[3] = {key / base / base, key / base % base, key % base};
+    if (key >= 0 && v[0] < n)
+      for (const index_t w : v) on_listed[static_cast<std::size_t>(w)] = 1;
+  }
   parallel_for(0, tets.n, threads, [&](index_t t) {
     const index_t* q = tets[t];
     for (int k = 0; k < 4; ++k) {
@@ -150,8 +242,9 @@ void face_kinds(Tets tets, Tets neighbors, Vec<const index_t> regions,
         kind = FACE_BOUNDARY;
       else if (regions[t] != regions[across])
         kind = FACE_INTERFACE;
-      if (sorted_keys.n) {
-        index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+      index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+      const auto listed = [&](index_t x) { return on_listed[static_cast<std::size_t>(x)]; };
+      if (listed(a) && listed(b) && listed(c)) {
         sort3(a, b, c);
         if (std::binary_search(keys_lo, keys_hi, (a * base + b) * base + c))
           kind |= FACE_LISTED;
@@ -190,6 +283,13 @@ std::vector<index_t> masked_faces(Tets tets, const bool* face_mask) {
   out.reserve(3 * rows.size());
   for (const auto& r : rows) out.insert(out.end(), r.begin(), r.end());
   return out;
+}
+
+void stable_order(Vec<const index_t> keys, index_t n, Vec<index_t> out) {
+  std::vector<index_t> start(static_cast<std::size_t>(n) + 1, 0);
+  for (index_t i = 0; i < keys.n; ++i) ++start[static_cast<std::size_t>(keys[i]) + 1];
+  for (index_t v = 0; v < n; ++v) start[v + 1] += start[v];
+  for (index_t i = 0; i < keys.n; ++i) out[start[static_cast<std::size_t>(keys[i])]++] = i;
 }
 
 }  // namespace odt

@@ -28,6 +28,12 @@ constexpr std::int8_t FACE_LISTED = 4;     // its key is in the sorted keys give
 // with no repeated vertex and no tet listed twice).  Vertices in [0, n).
 int match_faces(Tets tets, index_t n, Tets neighbors, int threads);
 
+// Every edge of tets once as (lo, hi) pairs, lo <= hi, sorted by lo then hi
+// (np.unique of the pairs): the edge uses bucketed by their lower end, each
+// bucket deduplicated and sorted; vertices in [0, n).  The same for any
+// thread count.
+std::vector<index_t> unique_edges(Tets tets, index_t n, int threads);
+
 // Kind of every local face (m, 4) as FACE_* bits: boundary, interface (regions
 // differ across it), listed (its key (a n + b) n + c, a < b < c, is in
 // sorted_keys, which is sorted; n < 2097151 keeps the keys exact).
@@ -42,5 +48,9 @@ void vertex_marks(Tets tets, const bool* face_mask, Vec<std::int8_t> out);
 // The local faces with face_mask (m, 4) set, each as its sorted vertices,
 // once, rows in increasing order (np.unique(np.sort(faces, 1), axis=0)).
 std::vector<index_t> masked_faces(Tets tets, const bool* face_mask);
+
+// The permutation that sorts keys (each in [0, n)) stably, by a counting sort:
+// np.argsort(keys, kind="stable").
+void stable_order(Vec<const index_t> keys, index_t n, Vec<index_t> out);
 
 }  // namespace odt

@@ -264,3 +264,28 @@ def test_volumes_and_flat_match_the_numpy_check():
     ref_vol, ref_flat = volumes_and_flat(pts, mesh.tets)
     assert flat == ref_flat > 0
     np.testing.assert_allclose(vol, ref_vol, rtol=1e-12, atol=1e-18)
+
+
+# ------------------------------------------------------------ edges, orders
+def test_unique_edges_match_numpy_for_any_thread_count():
+    from .test_core_measures import numpy_unique_edges
+
+    points, tets = grid_tets(32)  # 197k tets: two blocks of tets
+    rng = np.random.default_rng(1)
+    shuffled = rng.permuted(tets[rng.permutation(len(tets))], axis=1)
+    ref = numpy_unique_edges(shuffled)
+    # a Kuhn grid: the 3 axis edges, 3 face diagonals and the body diagonal
+    assert len(ref) == 3 * 33 * 33 * 32 + 3 * 33 * 32 * 32 + 32**3
+    for threads in (1, 2):
+        assert np.array_equal(_core.unique_edges(shuffled, threads), ref)
+
+
+def test_stable_argsort_matches_numpy():
+    rng = np.random.default_rng(2)
+    keys = rng.integers(0, 50, 1000)  # many ties: stability matters
+    assert np.array_equal(
+        topology.stable_argsort(keys, 50), np.argsort(keys, kind="stable")
+    )
+    assert topology.stable_argsort(np.zeros(0, np.int64), 0).shape == (0,)
+    with pytest.raises(ValueError, match="0..n-1"):
+        topology.stable_argsort(np.array([0, 3]), 3)

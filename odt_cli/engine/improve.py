@@ -503,25 +503,27 @@ def bad_tets(
 ) -> BadTets:
     """Count the tets below ``threshold`` and those of them that are locked."""
     rho = np.abs(tet_qualities(mesh.points, mesh.tets, METRIC_IDS["radius_ratio"]))
-    bad = rho < threshold
-    locked = bad & fixed_mask[mesh.tets].all(axis=1)
-    two = locked & (mesh.locked_faces.sum(axis=1) >= 2)
-    held = mesh.embedded_only_faces.any(axis=1)
-    held |= mesh.embedded_only_vertex_mask[mesh.tets].any(axis=1)
-    embedded = bad & held
-    t, k = np.nonzero(mesh.locked_faces & bad[:, None])
-    bound = np.zeros(len(rho), dtype=bool)
+    bad = np.flatnonzero(rho < threshold)
+    # the rows of the bad tets only (a handful; a pass over every tet each cost
+    # more than the measure)
+    tets, locked_faces = mesh.tets[bad], mesh.locked_faces[bad]
+    locked = fixed_mask[tets].all(axis=1)
+    two = locked & (locked_faces.sum(axis=1) >= 2)
+    held = mesh.embedded_only_faces[bad].any(axis=1)
+    held |= mesh.embedded_only_vertex_mask[tets].any(axis=1)
+    t, k = np.nonzero(locked_faces)
+    bound = np.zeros(len(bad), dtype=bool)
     if len(t):
-        faces = np.ascontiguousarray(mesh.tets[t[:, None], TET_FACES[k]])
+        faces = np.ascontiguousarray(tets[t[:, None], TET_FACES[k]])
         ceiling = face_rho_bounds(np.ascontiguousarray(mesh.points), faces)
         bound[t[ceiling < threshold]] = True
     return BadTets(
         threshold=threshold,
-        count=int(bad.sum()),
+        count=len(bad),
         locked=int(locked.sum()),
         locked_two_faces=int(two.sum()),
         face_bound=int(bound.sum()),
-        embedded=int(embedded.sum()),
+        embedded=int(held.sum()),
     )
 
 

@@ -265,13 +265,13 @@ def summarize_arrays(
     One compiled pass (:func:`tet_measure_columns`); the numpy measures of this
     module are the reference it is tested against.
     """
-    from .sizing import vertex_sizes
+    from .sizing import edge_means
 
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]
     edges = unique_edges(tets)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
-    per_vertex = vertex_sizes(points, edges)
+    per_vertex = edge_means(edges, lengths, len(points))  # sizing.vertex_sizes
     # vertices in no tet, or only at coincident points: no size to speak of
     per_vertex = per_vertex[np.isfinite(per_vertex) & (per_vertex > 0)]
     p5, p95 = np.quantile(per_vertex, [0.05, 0.95]) if len(per_vertex) else (1, 1)

@@ -82,9 +82,13 @@ class SizeFieldError(OdtError, ValueError):
 
 def vertex_sizes(points: FloatArray, edges: IndexArray) -> FloatArray:
     """Mean length of each vertex's edges (``edges`` from ``topology.unique_edges``)."""
-    n = len(points)
     lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
-    total = np.bincount(edges.ravel(), weights=np.repeat(lengths, 2), minlength=n)
+    return edge_means(edges, lengths, len(points))
+
+
+def edge_means(edges: IndexArray, values: FloatArray, n: int) -> FloatArray:
+    """Mean of ``values`` (one per edge) over each vertex's edges (NaN: none)."""
+    total = np.bincount(edges.ravel(), weights=np.repeat(values, 2), minlength=n)
     count = np.bincount(edges.ravel(), minlength=n)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.asarray(total / count, dtype=np.float64)

@@ -18,7 +18,7 @@ import numpy.typing as npt
 from .kernels import METRIC_IDS, tet_qualities
 from .mesh import TetMesh
 from .optimize import SlideConstraints
-from .topology import locality_order, tet_neighbors
+from .topology import locality_order, stable_argsort, tet_neighbors
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -103,7 +103,7 @@ class WorkOrder:
     def mesh(self, mesh: TetMesh, state: State) -> TetMesh:
         points = np.empty_like(state.points)
         points[self.perm] = state.points
-        by_parent = np.argsort(state.parent, kind="stable")
+        by_parent = stable_argsort(state.parent, mesh.n_tets)
         return mesh.with_points(points).with_tets(
             self.perm[state.tets[by_parent]], state.parent[by_parent]
         )

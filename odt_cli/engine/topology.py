@@ -150,10 +150,10 @@ def unique_edges(tets: IndexArray) -> IndexArray:
     """Return every edge of ``tets`` once, shape ``(k, 2)``, lower index first.
 
     Sorted by the lower index, then the higher (the order of ``np.unique`` of
-    the pairs); a counting sort in the compiled core, ~6 times ``np.unique``'s
-    speed at 445k tets.
+    the pairs); a counting sort in the compiled core (``csrc/topology.cpp``),
+    threaded, ~12 times ``np.unique``'s speed at 445k tets.
     """
-    return _core.unique_edges(tets)  # type: ignore[no-any-return]
+    return _core.unique_edges(tets, core.threads())  # type: ignore[no-any-return]
 
 
 def locked_face_mask(
@@ -262,6 +262,22 @@ def sorted_faces(tets: IndexArray, face_mask: BoolArray) -> IndexArray:
     return _core.masked_faces(  # type: ignore[no-any-return]
         np.ascontiguousarray(tets, dtype=np.int64),
         np.ascontiguousarray(face_mask, dtype=np.bool_),
+    )
+
+
+def stable_argsort(keys: IndexArray, n_keys: int) -> IndexArray:
+    """``np.argsort(keys, kind="stable")`` for keys in ``0 .. n_keys - 1``.
+
+    A counting sort in the compiled core: linear, where numpy's stable sort of
+    int64 is a merge sort (445k keys: 5 ms instead of 30).
+
+    Raises
+    ------
+    ValueError
+        If a key is outside ``0 .. n_keys - 1``.
+    """
+    return _core.stable_order(  # type: ignore[no-any-return]
+        np.ascontiguousarray(keys, dtype=np.int64), int(n_keys)
     )
 
 
