@@ -1,4 +1,4 @@
-// Bindings of the topology and check kernels (topology.cpp, checks.cpp): each
+// Bindings of the topology and scan kernels (topology.cpp, scans.cpp): each
 // checks its arrays' shapes and index ranges, releases the GIL and calls the
 // kernel.  Registered by bindings.cpp's NB_MODULE.
 #include <algorithm>
@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "bind_util.hpp"
-#include "checks.hpp"
+#include "scans.hpp"
 #include "topology.hpp"
 
 namespace nb = nanobind;
@@ -45,6 +45,8 @@ void bind_topology(nb::module_& m) {
         // the bucket keys pack two vertex indices as b * n + c
         require(n >= 0 && n <= (index_t{1} << 31),
                 "match_faces: n must be in 0..2**31");
+        require(4 * static_cast<index_t>(tets.shape(0)) < (index_t{1} << 32),
+                "match_faces: at most 2**30 - 1 tets");
         require_vertices_below("match_faces", tets, n);
         const auto rows = static_cast<index_t>(tets.shape(0));
         auto [out, data] = new_mat<index_t>(rows, 4);
@@ -71,6 +73,7 @@ void bind_topology(nb::module_& m) {
           n = std::max(n, d[i] + 1);
         }
         require(!negative, "unique_edges: a vertex index is negative");
+        require(n < (index_t{1} << 32) - 1, "unique_edges: vertex indices must be < 2**32 - 1");
         std::vector<index_t> edges;
         {
           nb::gil_scoped_release release;
@@ -183,4 +186,22 @@ void bind_topology(nb::module_& m) {
       },
       nb::arg("keys"), nb::arg("n"),
       "np.argsort(keys, kind='stable') for keys in 0..n-1 (a counting sort).");
+  m.def(
+      "edge_lengths",
+      [](const PointsIn& points, const In<index_t, nb::shape<-1, 2>>& edges, int threads) {
+        const auto k = static_cast<index_t>(edges.shape(0));
+        require(all_within(edges.data(), 2 * edges.shape(0), 0,
+                           static_cast<index_t>(points.shape(0))),
+                "edge_lengths: edges use a point index out of range");
+        auto [out, view] = new_vec<double>(k);
+        {
+          nb::gil_scoped_release release;
+          odt::edge_lengths(points_view(points),
+                            odt::Cells<2>{const_cast<index_t*>(edges.data()), k}, view,
+                            threads);
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("edges"), nb::arg("threads") = 1,
+      "(k,) float64: the length of every edge, as np.linalg.norm gives it.");
 }

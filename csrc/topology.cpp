@@ -4,6 +4,7 @@
 #include <array>
 #include <atomic>
 #include <cstddef>
+#include <cstdint>
 #include <memory>
 
 #include "parallel.hpp"
@@ -22,16 +23,6 @@ inline void sort3(index_t& a, index_t& b, index_t& c) {
   if (a > b) std::swap(a, b);
 }
 
-// One use of a face by a tet: the face's two larger vertices as lo * n + hi
-// (the smallest is the bucket), and the face's number 4 t + k.
-struct FaceUse {
-  index_t key;
-  index_t face;
-  bool operator<(const FaceUse& o) const {
-    return key < o.key || (key == o.key && face < o.face);
-  }
-};
-
 }  // namespace
 
 int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
@@ -39,8 +30,9 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   const auto un = static_cast<std::size_t>(n);
   // A counting sort of the 4 m face uses by their smallest vertex, in parallel
   // over W fixed blocks of tets: block w counts its faces per vertex, the
-  // counts become each block's slots, block w fills them.  (The face that omits
-  // a tet's smallest vertex starts at the second smallest, the others at the
+  // counts become each block's slots, block w fills them, so every bucket
+  // lists its faces in increasing face number 4 t + k.  (The face that omits a
+  // tet's smallest vertex starts at the second smallest, the others at the
   // smallest.)
   const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
   const index_t chunk = (m + W - 1) / W;
@@ -69,6 +61,7 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
       },
       1);
   std::vector<index_t> start(un + 1, 0);
+  index_t widest = 0;
   for (std::size_t v = 0; v < un; ++v) {
     index_t at = start[v];
     for (auto& count : slot) {
@@ -77,9 +70,13 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
       at += c;
     }
     start[v + 1] = at;
+    widest = std::max(widest, at - start[v]);
   }
-  // not value-initialised: every slot is written below
-  std::unique_ptr<FaceUse[]> uses(new FaceUse[static_cast<std::size_t>(4 * m)]);
+  // per use: the face's two larger vertices as b n + c, and its number
+  // (not value-initialised: every slot is written below)
+  const auto uses = static_cast<std::size_t>(4 * m);
+  std::unique_ptr<std::uint64_t[]> key(new std::uint64_t[uses]);
+  std::unique_ptr<std::uint32_t[]> face(new std::uint32_t[uses]);
   parallel_for(
       0, W, threads,
       [&](index_t w) {
@@ -89,37 +86,67 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
           for (int k = 0; k < 4; ++k) {
             index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
             sort3(a, b, c);
-            uses[static_cast<std::size_t>(fill[static_cast<std::size_t>(a)]++)] = {
-                b * n + c, 4 * t + k};
+            const auto at = static_cast<std::size_t>(fill[static_cast<std::size_t>(a)]++);
+            key[at] = static_cast<std::uint64_t>(b * n + c);
+            face[at] = static_cast<std::uint32_t>(4 * t + k);
           }
         }
       },
       1);
   slot.clear();
   slot.shrink_to_fit();
-  // each bucket sorted by (key, face): the same order for any thread count;
-  // every face is in one bucket, so the writes are disjoint
+  // Each bucket's equal faces met through a small open-addressing table, in
+  // the bucket's (face) order: no sort, and the same for any thread count.
+  // A face's first use is -1 until a second pairs with it; a third or later
+  // use pairs with the one before.  Every face is in one bucket, so the
+  // writes are disjoint.
+  int bits = 4;
+  while ((index_t{1} << bits) < 2 * widest) ++bits;
+  const index_t V = std::max<index_t>(1, std::min<index_t>(threads, n / 4096));
+  const index_t vchunk = (n + V - 1) / V;
   std::atomic<int> shared{0};
   index_t* nb = neighbors.data;
-  parallel_for(0, n, threads, [&](index_t v) {
-    FaceUse* lo = uses.get() + start[static_cast<std::size_t>(v)];
-    FaceUse* hi = uses.get() + start[static_cast<std::size_t>(v) + 1];
-    std::sort(lo, hi);
-    for (FaceUse* run = lo; run != hi;) {
-      FaceUse* end = run + 1;
-      while (end != hi && end->key == run->key) ++end;
-      if (end - run == 1) {
-        nb[run->face] = -1;
-      } else {
-        // the first with the second, every later one with the one before
-        nb[run->face] = (run + 1)->face / 4;
-        for (FaceUse* u = run + 1; u != end; ++u) nb[u->face] = (u - 1)->face / 4;
-        if (end - run > 2) shared.fetch_or(SHARED_FACE, std::memory_order_relaxed);
-      }
-      run = end;
-    }
-  });
-  uses.reset();
+  parallel_for(
+      0, V, threads,
+      [&](index_t w) {
+        constexpr std::uint64_t empty = ~std::uint64_t{0};
+        const std::size_t most = std::size_t{1} << bits;
+        std::vector<std::uint64_t> table_key(most);
+        std::vector<std::size_t> table_last(most);  // its latest use
+        std::vector<std::uint8_t> table_count(most);
+        int found = 0;
+        for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
+          const auto lo = static_cast<std::size_t>(start[static_cast<std::size_t>(v)]);
+          const auto hi = static_cast<std::size_t>(start[static_cast<std::size_t>(v) + 1]);
+          int b = 4;
+          while ((std::size_t{1} << b) < 2 * (hi - lo)) ++b;
+          const std::uint64_t mask = (std::uint64_t{1} << b) - 1;
+          std::fill(table_key.begin(), table_key.begin() + (std::size_t{1} << b), empty);
+          for (std::size_t i = lo; i < hi; ++i) {
+            const std::uint64_t x = key[i];
+            const index_t f = face[i];
+            std::uint64_t h = (x * 0x9E3779B97F4A7C15ull) >> (64 - b);
+            while (table_key[h] != empty && table_key[h] != x) h = (h + 1) & mask;
+            if (table_key[h] != x) {
+              table_key[h] = x;
+              table_last[h] = i;
+              table_count[h] = 1;
+              nb[f] = -1;
+              continue;
+            }
+            const index_t prev = face[table_last[h]];
+            if (table_count[h] == 1) nb[prev] = f / 4;
+            nb[f] = prev / 4;
+            if (table_count[h] == 2) found = SHARED_FACE;
+            table_count[h] = 2;
+            table_last[h] = i;
+          }
+        }
+        if (found) shared.fetch_or(found, std::memory_order_relaxed);
+      },
+      1);
+  key.reset();
+  face.reset();
   // a tet with one neighbour across two faces shares their four vertices with
   // it: the same tet listed twice (or a repeated vertex, flagged above)
   parallel_for(0, m, threads, [&](index_t t) {
@@ -164,7 +191,8 @@ std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
     }
     start[v + 1] = at;
   }
-  std::unique_ptr<index_t[]> hi(new index_t[static_cast<std::size_t>(6 * m)]);
+  // 32-bit vertex numbers (n < 2^32): half the memory traffic of the buckets
+  std::unique_ptr<std::uint32_t[]> hi(new std::uint32_t[static_cast<std::size_t>(6 * m)]);
   parallel_for(
       0, W, threads,
       [&](index_t w) {
@@ -173,7 +201,7 @@ std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
           for (const auto& e : ENDS) {
             const index_t a = tets[t][e[0]], b = tets[t][e[1]];
             hi[static_cast<std::size_t>(fill[static_cast<std::size_t>(std::min(a, b))]++)] =
-                std::max(a, b);
+                static_cast<std::uint32_t>(std::max(a, b));
           }
         }
       },
@@ -187,15 +215,15 @@ std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
   parallel_for(
       0, V, threads,
       [&](index_t w) {
-        std::vector<index_t> stamp(un, -1);
+        std::vector<std::uint32_t> stamp(un, ~std::uint32_t{0});
         for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
-          index_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
+          std::uint32_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
           const index_t len = start[static_cast<std::size_t>(v) + 1] - start[static_cast<std::size_t>(v)];
           index_t kept = 0;
           for (index_t i = 0; i < len; ++i) {
-            index_t& seen = stamp[static_cast<std::size_t>(lo[i])];
-            if (seen == v) continue;
-            seen = v;
+            std::uint32_t& seen = stamp[lo[i]];
+            if (seen == static_cast<std::uint32_t>(v)) continue;
+            seen = static_cast<std::uint32_t>(v);
             lo[kept++] = lo[i];
           }
           std::sort(lo, lo + kept);
@@ -206,7 +234,7 @@ std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
   for (std::size_t v = 0; v < un; ++v) unique[v + 1] += unique[v];
   std::vector<index_t> out(static_cast<std::size_t>(2 * unique[un]));
   parallel_for(0, n, threads, [&](index_t v) {
-    const index_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
+    const std::uint32_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
     index_t* dst = out.data() + 2 * unique[static_cast<std::size_t>(v)];
     const index_t kept = unique[static_cast<std::size_t>(v) + 1] - unique[static_cast<std::size_t>(v)];
     for (index_t i = 0; i < kept; ++i) {

@@ -21,17 +21,18 @@ constexpr std::int8_t FACE_LISTED = 4;     // its key is in the sorted keys give
 
 // neighbors[t][k] = the tet across the face of t that omits local vertex k, -1
 // on the boundary (scipy's convention).  Faces are bucketed by their smallest
-// vertex and each bucket sorted by the other two and the face's number, so the
-// result does not depend on threads.  A face of three or more tets pairs the
-// first of them (by tet, then local face) with the second and every later one
-// with the one before it.  Returns the status bits above (0: a manifold mesh
-// with no repeated vertex and no tet listed twice).  Vertices in [0, n).
+// vertex, in face order, and equal faces of a bucket meet in a hash table, so
+// the result does not depend on threads.  A face of three or more tets pairs
+// the first of them (by tet, then local face) with the second and every later
+// one with the one before it.  Returns the status bits above (0: a manifold
+// mesh with no repeated vertex and no tet listed twice).  Vertices in [0, n),
+// n <= 2^31, 4 m < 2^32.
 int match_faces(Tets tets, index_t n, Tets neighbors, int threads);
 
 // Every edge of tets once as (lo, hi) pairs, lo <= hi, sorted by lo then hi
 // (np.unique of the pairs): the edge uses bucketed by their lower end, each
-// bucket deduplicated and sorted; vertices in [0, n).  The same for any
-// thread count.
+// bucket deduplicated and sorted; vertices in [0, n), n < 2^32 - 1.  The same
+// for any thread count.
 std::vector<index_t> unique_edges(Tets tets, index_t n, int threads);
 
 // Kind of every local face (m, 4) as FACE_* bits: boundary, interface (regions

@@ -289,3 +289,14 @@ def test_stable_argsort_matches_numpy():
     assert topology.stable_argsort(np.zeros(0, np.int64), 0).shape == (0,)
     with pytest.raises(ValueError, match="0..n-1"):
         topology.stable_argsort(np.array([0, 3]), 3)
+
+
+def test_edge_lengths_are_numpys_norm_bit_for_bit():
+    mesh = carved_two_region()
+    edges = topology.unique_edges(mesh.tets)
+    pts = mesh.points * np.array([1e-3, 7.0, 1e5])  # unequal scales: rounding
+    want = np.linalg.norm(pts[edges[:, 1]] - pts[edges[:, 0]], axis=1)
+    for threads in (1, 2):
+        assert np.array_equal(_core.edge_lengths(pts, edges, threads), want)
+    with pytest.raises(ValueError, match="out of range"):
+        _core.edge_lengths(pts, np.array([[0, len(pts)]]), 1)

@@ -270,7 +270,10 @@ def summarize_arrays(
     meas = tet_measure_columns(points, tets)
     vol6, rho = meas[:, 0], meas[:, 1]
     edges = unique_edges(tets)
-    lengths = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
+    # np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1), bit for
+    # bit, without its (k, 3) temporaries
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    lengths = _core.edge_lengths(pts, edges, core.threads())
     per_vertex = edge_means(edges, lengths, len(points))  # sizing.vertex_sizes
     # vertices in no tet, or only at coincident points: no size to speak of
     per_vertex = per_vertex[np.isfinite(per_vertex) & (per_vertex > 0)]

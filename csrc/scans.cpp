@@ -1,4 +1,4 @@
-#include "checks.hpp"
+#include "scans.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -52,6 +52,15 @@ std::int64_t volumes_and_flat(Points points, Tets tets, Vec<double> vol, int thr
   std::int64_t total = 0;
   for (const auto f : flat) total += f;
   return total;
+}
+
+void edge_lengths(Points points, Cells<2> edges, Vec<double> out, int threads) {
+  parallel_for(0, edges.n, threads, [&](index_t e) {
+    const double* a = points[edges[e][0]];
+    const double* b = points[edges[e][1]];
+    const double dx = b[0] - a[0], dy = b[1] - a[1], dz = b[2] - a[2];
+    out[e] = std::sqrt(dx * dx + dy * dy + dz * dz);
+  });
 }
 
 }  // namespace odt

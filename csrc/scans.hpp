@@ -1,6 +1,6 @@
-// Whole-mesh scans for the checks of TetMesh.from_arrays and
-// invariants.violations: the orientation of every tet, signed volumes and the
-// count of flat tets.
+// Whole-mesh scans of the coordinates: the orientation of every tet
+// (TetMesh.from_arrays), signed volumes and the count of flat tets
+// (invariants.violations), edge lengths (quality.summarize).
 #pragma once
 
 #include <cstdint>
@@ -18,5 +18,9 @@ void orientation_signs(Points points, Tets tets, Vec<std::int8_t> out, int threa
 // Signed volume of every tet (vol has tets.n) and how many are flat or
 // inverted: vol <= 1e-12 * longest edge^3 (invariants.volume_floor).
 std::int64_t volumes_and_flat(Points points, Tets tets, Vec<double> vol, int threads);
+
+// Length of every edge (k, 2): sqrt(dx^2 + dy^2 + dz^2), summed in that order
+// as np.linalg.norm(p[e1] - p[e0], axis=1) does, so the same bits; out has k.
+void edge_lengths(Points points, Cells<2> edges, Vec<double> out, int threads);
 
 }  // namespace odt
