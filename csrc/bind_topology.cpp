@@ -62,6 +62,22 @@ void bind_topology(nb::module_& m) {
       "the boundary), and bit 1 if a tet repeats a vertex, bit 2 if a face has "
       "more than two tets or a tet is listed twice.");
   m.def(
+      "vertex_stars",
+      [](const TetsIn& tets, index_t n, int threads) {
+        require(n >= 0, "vertex_stars: n must be >= 0");
+        require_vertices_below("vertex_stars", tets, n);
+        auto [indptr, ip] = new_vec<index_t>(n + 1);
+        auto [indices, ix] = new_vec<index_t>(4 * static_cast<index_t>(tets.shape(0)));
+        {
+          nb::gil_scoped_release release;
+          odt::vertex_stars(tets_view(tets), n, ip, ix, threads);
+        }
+        return nb::make_tuple(indptr, indices);
+      },
+      nb::arg("tets"), nb::arg("n"), nb::arg("threads") = 1,
+      "(indptr (n + 1,), indices (4 m,)): the tets around each vertex, in "
+      "increasing order.");
+  m.def(
       "unique_edges",
       [](const TetsIn& tets, int threads) {
         const index_t* d = tets.data();
@@ -204,4 +220,24 @@ void bind_topology(nb::module_& m) {
       },
       nb::arg("points"), nb::arg("edges"), nb::arg("threads") = 1,
       "(k,) float64: the length of every edge, as np.linalg.norm gives it.");
+  m.def(
+      "renumber_tets",
+      [](const TetsIn& tets, const In<index_t, nb::ndim<1>>& rows,
+         const In<index_t, nb::ndim<1>>& vertex_map, int threads) {
+        const auto m_in = static_cast<index_t>(tets.shape(0));
+        const auto n = static_cast<index_t>(vertex_map.shape(0));
+        require(all_within(rows.data(), rows.shape(0), 0, m_in),
+                "renumber_tets: rows must lie in 0..len(tets)-1");
+        require_vertices_below("renumber_tets", tets, n);
+        const auto k = static_cast<index_t>(rows.shape(0));
+        auto [out, data] = new_mat<index_t>(k, 4);
+        {
+          nb::gil_scoped_release release;
+          odt::renumber_tets(tets_view(tets), vec_view(rows), vec_view(vertex_map),
+                             odt::Tets{data, k}, threads);
+        }
+        return out;
+      },
+      nb::arg("tets"), nb::arg("rows"), nb::arg("vertex_map"), nb::arg("threads") = 1,
+      "(k, 4) int64: vertex_map[tets[rows]].");
 }

@@ -162,6 +162,45 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   return status;
 }
 
+void vertex_stars(Tets tets, index_t n, Vec<index_t> indptr, Vec<index_t> indices,
+                  int threads) {
+  const index_t m = tets.n;
+  const auto un = static_cast<std::size_t>(n);
+  // the counting sort of fill_stars by W fixed blocks of tets: each star lists
+  // its tets in increasing order for any thread count
+  const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
+  const index_t chunk = (m + W - 1) / W;
+  std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
+  parallel_for(
+      0, W, threads,
+      [&](index_t w) {
+        auto& count = slot[static_cast<std::size_t>(w)];
+        count.assign(un, 0);
+        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
+          for (int k = 0; k < 4; ++k) ++count[static_cast<std::size_t>(tets[t][k])];
+      },
+      1);
+  indptr[0] = 0;
+  for (std::size_t v = 0; v < un; ++v) {
+    index_t at = indptr[static_cast<index_t>(v)];
+    for (auto& count : slot) {
+      const index_t c = count[v];
+      count[v] = at;
+      at += c;
+    }
+    indptr[static_cast<index_t>(v) + 1] = at;
+  }
+  parallel_for(
+      0, W, threads,
+      [&](index_t w) {
+        auto& fill = slot[static_cast<std::size_t>(w)];
+        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
+          for (int k = 0; k < 4; ++k)
+            indices[fill[static_cast<std::size_t>(tets[t][k])]++] = t;
+      },
+      1);
+}
+
 std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
   static constexpr int ENDS[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
   const index_t m = tets.n;
@@ -261,6 +300,9 @@ void face_kinds(Tets tets, Tets neighbors, Vec<const index_t> regions,
     if (key >= 0 && v[0] < n)
       for (const index_t w : v) on_listed[static_cast<std::size_t>(w)] = 1;
   }
+  // one region (most meshes): no interface, and no random reads of regions
+  bool one_region = true;
+  for (index_t t = 1; t < regions.n; ++t) one_region &= regions[t] == regions[0];
   parallel_for(0, tets.n, threads, [&](index_t t) {
     const index_t* q = tets[t];
     for (int k = 0; k < 4; ++k) {
@@ -268,7 +310,7 @@ void face_kinds(Tets tets, Tets neighbors, Vec<const index_t> regions,
       std::int8_t kind = 0;
       if (across < 0)
         kind = FACE_BOUNDARY;
-      else if (regions[t] != regions[across])
+      else if (!one_region && regions[t] != regions[across])
         kind = FACE_INTERFACE;
       index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
       const auto listed = [&](index_t x) { return on_listed[static_cast<std::size_t>(x)]; };
@@ -318,6 +360,15 @@ void stable_order(Vec<const index_t> keys, index_t n, Vec<index_t> out) {
   for (index_t i = 0; i < keys.n; ++i) ++start[static_cast<std::size_t>(keys[i]) + 1];
   for (index_t v = 0; v < n; ++v) start[v + 1] += start[v];
   for (index_t i = 0; i < keys.n; ++i) out[start[static_cast<std::size_t>(keys[i])]++] = i;
+}
+
+void renumber_tets(Tets tets, Vec<const index_t> rows, Vec<const index_t> vertex_map,
+                   Tets out, int threads) {
+  parallel_for(0, rows.n, threads, [&](index_t i) {
+    const index_t* q = tets[rows[i]];
+    index_t* o = out[i];
+    for (int k = 0; k < 4; ++k) o[k] = vertex_map[q[k]];
+  });
 }
 
 }  // namespace odt

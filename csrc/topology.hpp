@@ -29,6 +29,12 @@ constexpr std::int8_t FACE_LISTED = 4;     // its key is in the sorted keys give
 // n <= 2^31, 4 m < 2^32.
 int match_faces(Tets tets, index_t n, Tets neighbors, int threads);
 
+// The tets around every vertex as CSR arrays: indices[indptr[v] .. indptr[v+1])
+// are the tets holding v, in increasing order (indptr has n + 1 entries,
+// indices 4 m).  A counting sort, threaded; vertices in [0, n).
+void vertex_stars(Tets tets, index_t n, Vec<index_t> indptr, Vec<index_t> indices,
+                  int threads);
+
 // Every edge of tets once as (lo, hi) pairs, lo <= hi, sorted by lo then hi
 // (np.unique of the pairs): the edge uses bucketed by their lower end, each
 // bucket deduplicated and sorted; vertices in [0, n), n < 2^32 - 1.  The same
@@ -53,5 +59,10 @@ std::vector<index_t> masked_faces(Tets tets, const bool* face_mask);
 // The permutation that sorts keys (each in [0, n)) stably, by a counting sort:
 // np.argsort(keys, kind="stable").
 void stable_order(Vec<const index_t> keys, index_t n, Vec<index_t> out);
+
+// out[i][k] = vertex_map[tets[rows[i]][k]] (numpy's vertex_map[tets[rows]]),
+// in one threaded pass; out has rows.n rows.
+void renumber_tets(Tets tets, Vec<const index_t> rows, Vec<const index_t> vertex_map,
+                   Tets out, int threads);
 
 }  // namespace odt

@@ -300,3 +300,29 @@ def test_edge_lengths_are_numpys_norm_bit_for_bit():
         assert np.array_equal(_core.edge_lengths(pts, edges, threads), want)
     with pytest.raises(ValueError, match="out of range"):
         _core.edge_lengths(pts, np.array([[0, len(pts)]]), 1)
+
+
+def test_vertex_stars_are_the_stable_counting_sort_for_any_thread_count():
+    points, tets = grid_tets(32)
+    flat = tets.reshape(-1)
+    # the reference: tet of each entry of the raveled tets, stably by vertex
+    order = np.argsort(flat, kind="stable")
+    indptr = np.searchsorted(flat[order], np.arange(len(points) + 1))
+    for threads in (1, 2):
+        got_ptr, got = _core.vertex_stars(tets, len(points), threads)
+        assert np.array_equal(got_ptr, indptr) and np.array_equal(got, order // 4)
+    with pytest.raises(ValueError, match="outside"):
+        topology.vertex_tets(tets, len(points) - 1)
+
+
+def test_renumber_tets_is_numpys_gather():
+    points, tets = grid_tets(8)
+    rng = np.random.default_rng(3)
+    rows = rng.integers(0, len(tets), 500)
+    vertex_map = rng.permutation(len(points))
+    want = vertex_map[tets[rows]]
+    assert np.array_equal(topology.renumber_tets(tets, rows, vertex_map), want)
+    with pytest.raises(ValueError, match="rows"):
+        topology.renumber_tets(tets, np.array([len(tets)]), vertex_map)
+    with pytest.raises(ValueError, match="outside"):
+        topology.renumber_tets(tets, rows, vertex_map[:-1])

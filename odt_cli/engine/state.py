@@ -18,7 +18,12 @@ import numpy.typing as npt
 from .kernels import METRIC_IDS, tet_qualities
 from .mesh import TetMesh
 from .optimize import SlideConstraints
-from .topology import locality_order, stable_argsort, tet_neighbors
+from .topology import (
+    locality_order,
+    renumber_tets,
+    stable_argsort,
+    tet_neighbors,
+)
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -88,7 +93,7 @@ class WorkOrder:
     def state(self, mesh: TetMesh, slide: SlideConstraints | None) -> State:
         inv = np.empty_like(self.perm)
         inv[self.perm] = np.arange(len(self.perm))
-        tets = inv[mesh.tets[self.tet_order]]
+        tets = renumber_tets(mesh.tets, self.tet_order, inv)
         return State(
             points=mesh.points[self.perm],
             tets=tets,
@@ -105,7 +110,7 @@ class WorkOrder:
         points[self.perm] = state.points
         by_parent = stable_argsort(state.parent, mesh.n_tets)
         return mesh.with_points(points).with_tets(
-            self.perm[state.tets[by_parent]], state.parent[by_parent]
+            renumber_tets(state.tets, by_parent, self.perm), state.parent[by_parent]
         )
 
 
