@@ -352,18 +352,32 @@ def region_ids(
         arr = np.asarray(values)
         if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
             continue
-        uniq, inverse = np.unique(arr, return_inverse=True)
-        if len(uniq) > MAX_REGION_TAGS:
+        n_uniq, inverse = _dense_ranks(arr)
+        if n_uniq > MAX_REGION_TAGS:
             continue
-        inverse = inverse.reshape(-1).astype(np.int64)
         if ids is None:
             ids = inverse
         else:
             # the pair (region so far, this tag) as one dense id, in the
             # lexicographic order np.unique(axis=0) would give (5x faster)
-            _, ids = np.unique(ids * len(uniq) + inverse, return_inverse=True)
-            ids = ids.reshape(-1).astype(np.int64)
+            ids = _dense_ranks(ids * n_uniq + inverse)[1]
     return ids
+
+
+def _dense_ranks(values: npt.NDArray[Any]) -> tuple[int, npt.NDArray[np.int64]]:
+    """How many distinct ``values``, and the rank of each among them: the length
+    of ``np.unique(values)`` and its ``return_inverse``, by a count when the
+    values span a short range (tags do; 1M tets: 4 ms instead of 30)."""
+    if len(values) == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    lo, hi = int(values.min()), int(values.max())
+    if hi - lo > 4 * len(values) + 1024:
+        uniq, inverse = np.unique(values, return_inverse=True)
+        return len(uniq), inverse.reshape(-1).astype(np.int64)
+    offset = values.astype(np.int64) - lo
+    present = np.bincount(offset, minlength=hi - lo + 1) > 0
+    rank = np.cumsum(present) - 1
+    return int(rank[-1]) + 1, rank[offset]
 
 
 @dataclasses.dataclass

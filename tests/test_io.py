@@ -146,3 +146,21 @@ def test_region_ids_are_the_distinct_tag_tuples():
     assert np.array_equal(got, expect.reshape(-1))
     many = {"ids": np.arange(20_000)}
     assert region_ids(many) is None
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        np.array([7, 7, 7]),
+        np.array([-3, 40, 5, -3, 5], dtype=np.int32),
+        np.array([2**40, 3, 2**40]),  # a wide range: np.unique itself
+        np.zeros(0, dtype=np.int64),
+    ],
+)
+def test_dense_ranks_are_np_unique_inverse(values):
+    from odt_cli.io import _dense_ranks
+
+    uniq, inverse = np.unique(values, return_inverse=True)
+    count, ranks = _dense_ranks(values)
+    assert count == len(uniq)
+    assert ranks.dtype == np.int64 and np.array_equal(ranks, inverse.reshape(-1))
