@@ -6,17 +6,20 @@
 #include <nanobind/ndarray.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 #include "fallback.hpp"
 #include "flip_loops.hpp"
 #include "flip_predicates.hpp"
 #include "measures.hpp"
 #include "optimize.hpp"
+#include "parallel.hpp"
 #include "polish.hpp"
 #include "sizes.hpp"
 #include "stars.hpp"
@@ -82,6 +85,32 @@ std::pair<Out<T>, T*> new_mat(index_t rows, std::size_t cols) {
 
 // ------------------------------------------------------------------ measures
 void bind_measures(nb::module_& m) {
+  m.attr("WINDOW_MARGIN") = odt::WINDOW_MARGIN;
+  m.def(
+      "window_excess",
+      [](const PointsIn& points, const TetsIn& tets, double angle_lo, double angle_hi,
+         int threads) {
+        const index_t k = static_cast<index_t>(tets.shape(0));
+        const index_t n = static_cast<index_t>(points.shape(0));
+        for (index_t i = 0; i < 4 * k; ++i) {
+          require(0 <= tets.data()[i] && tets.data()[i] < n, "index out of range");
+        }
+        auto [out, view] = new_vec<double>(k);
+        const odt::AngleWindow w = odt::angle_window(angle_lo, angle_hi);
+        const auto p = points_view(points);
+        const auto t = tets_view(tets);
+        {
+          nb::gil_scoped_release release;
+          odt::parallel_for(0, k, threads, [&](index_t i) {
+            view[i] = odt::window_excess_row(p, w, t[i]);
+          });
+        }
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("angle_lo"), nb::arg("angle_hi"),
+      nb::arg("threads") = 1,
+      "How far each tet's dihedral angles leave [angle_lo, angle_hi] (radians), on "
+      "the kernels' sine scale: <= 0 inside (csrc/angle_window.hpp).");
   m.def(
       "vertex_min",
       [](const TetsIn& tets, const In<double, nb::ndim<1>>& q,
@@ -316,7 +345,7 @@ void bind_optimize(nb::module_& m) {
          const IndexIn& indices, const IndexIn& class_ptr, const IndexIn& class_idx,
          int metric, int max_steps, double active_gap, int guard, double guard_floor,
          const Int8In& mode, const PointsIn& direction, const PointsIn& anchor,
-         const DoubleIn& cap, int threads) {
+         const DoubleIn& cap, int threads, double angle_lo, double angle_hi) {
         const char* name = "optimize_vertices";
         OptimizeInputs in = optimize_inputs(name, points, tets, indptr, indices, mode,
                                             direction, anchor, cap);
@@ -324,8 +353,8 @@ void bind_optimize(nb::module_& m) {
             classes_view(name, class_ptr, class_idx, in.points.n);
         require_metric(name, metric, false);
         require_metric(name, guard, true);
-        const odt::OptimizeParams params{metric, max_steps, active_gap, guard,
-                                         guard_floor};
+        const odt::OptimizeParams params{metric,      max_steps, active_gap, guard,
+                                         guard_floor, odt::angle_window(angle_lo, angle_hi)};
         nb::gil_scoped_release release;
         return odt::optimize_vertices(in.points, in.tets, in.stars, classes, params,
                                       in.slide, threads);
@@ -335,20 +364,23 @@ void bind_optimize(nb::module_& m) {
       nb::arg("max_steps"), nb::arg("active_gap"), nb::arg("guard"),
       nb::arg("guard_floor"), nb::arg("slide_mode"), nb::arg("slide_direction"),
       nb::arg("slide_anchor"), nb::arg("slide_cap"), nb::arg("threads"),
+      nb::arg("angle_lo") = NAN, nb::arg("angle_hi") = NAN,
       "Raise each class vertex's star minimum in place; returns how many moved.");
   m.def(
       "polish_mean",
       [](PointsInOut& points, const TetsIn& tets, const IndexIn& indptr,
          const IndexIn& indices, const IndexIn& vertices, int metric, int max_steps,
          double floor, int guard, double guard_floor, const Int8In& mode,
-         const PointsIn& direction, const PointsIn& anchor, const DoubleIn& cap) {
+         const PointsIn& direction, const PointsIn& anchor, const DoubleIn& cap,
+         double angle_lo, double angle_hi) {
         const char* name = "polish_mean";
         OptimizeInputs in = optimize_inputs(name, points, tets, indptr, indices, mode,
                                             direction, anchor, cap);
         require_vertices(name, vertices, in.points.n);
         require_metric(name, metric, false);
         require_metric(name, guard, false);
-        const odt::PolishParams params{max_steps, floor, guard_floor};
+        const odt::PolishParams params{max_steps, floor, guard_floor,
+                                       odt::angle_window(angle_lo, angle_hi)};
         nb::gil_scoped_release release;
         return odt::polish_mean(in.points, in.tets, in.stars, vec_view(vertices),
                                 metric, guard, params, in.slide);
@@ -357,7 +389,7 @@ void bind_optimize(nb::module_& m) {
       nb::arg("vertex_idx"), nb::arg("metric"), nb::arg("max_steps"),
       nb::arg("floor"), nb::arg("guard"), nb::arg("guard_floor"),
       nb::arg("slide_mode"), nb::arg("slide_direction"), nb::arg("slide_anchor"),
-      nb::arg("slide_cap"),
+      nb::arg("slide_cap"), nb::arg("angle_lo") = NAN, nb::arg("angle_hi") = NAN,
       "Raise each vertex's star total of metric in place (Gauss-Seidel); returns "
       "how many moved.");
   m.def(
@@ -366,13 +398,14 @@ void bind_optimize(nb::module_& m) {
          const IndexIn& indices, const IndexIn& class_ptr, const IndexIn& class_idx,
          int max_steps, double floor, double guard_floor, const Int8In& mode,
          const PointsIn& direction, const PointsIn& anchor, const DoubleIn& cap,
-         int threads) {
+         int threads, double angle_lo, double angle_hi) {
         const char* name = "polish_rho";
         OptimizeInputs in = optimize_inputs(name, points, tets, indptr, indices, mode,
                                             direction, anchor, cap);
         const odt::Classes classes =
             classes_view(name, class_ptr, class_idx, in.points.n);
-        const odt::PolishParams params{max_steps, floor, guard_floor};
+        const odt::PolishParams params{max_steps, floor, guard_floor,
+                                       odt::angle_window(angle_lo, angle_hi)};
         nb::gil_scoped_release release;
         return odt::polish_rho(in.points, in.tets, in.stars, classes, params,
                                in.slide, threads);
@@ -381,7 +414,7 @@ void bind_optimize(nb::module_& m) {
       nb::arg("class_ptr"), nb::arg("class_idx"), nb::arg("max_steps"),
       nb::arg("floor"), nb::arg("guard_floor"), nb::arg("slide_mode"),
       nb::arg("slide_direction"), nb::arg("slide_anchor"), nb::arg("slide_cap"),
-      nb::arg("threads"),
+      nb::arg("threads"), nb::arg("angle_lo") = NAN, nb::arg("angle_hi") = NAN,
       "Raise each class vertex's star total radius ratio in place, the dihedral "
       "sine guarded; returns how many moved.");
 }
@@ -457,21 +490,22 @@ void bind_flips(nb::module_& m) {
       "flip_delaunay",
       [](const PointsIn& points, const TetsIn& tets, const TetsIn& neighbors,
          const LockedIn& locked, index_t cap, index_t max_flips, int guard,
-         double guard_floor, int threads) {
+         double guard_floor, int threads, double angle_lo, double angle_hi) {
         flip_check(points, tets, neighbors, locked, guard);
         odt::flip::FlipMesh mesh;
         index_t counts[odt::flip::N_KINDS];
+        const odt::AngleWindow window = odt::angle_window(angle_lo, angle_hi);
         {
           nb::gil_scoped_release release;
           flip_start(mesh, tets, neighbors, locked, cap, threads);
           odt::flip::delaunay_loop(points_view(points), mesh, max_flips, guard,
-                                   guard_floor, threads, counts);
+                                   guard_floor, window, threads, counts);
         }
         return flip_result(mesh, counts, threads);
       },
       nb::arg("points"), nb::arg("tets"), nb::arg("neighbors"), nb::arg("locked"),
       nb::arg("cap"), nb::arg("max_flips"), nb::arg("guard"), nb::arg("guard_floor"),
-      nb::arg("threads"),
+      nb::arg("threads"), nb::arg("angle_lo") = NAN, nb::arg("angle_hi") = NAN,
       "Joe's flips toward Delaunay: (tets, neighbors, locked, parent, counts).");
   m.def(
       "flip_quality",
@@ -479,7 +513,7 @@ void bind_flips(nb::module_& m) {
          const LockedIn& locked, index_t cap, const In<bool, nb::ndim<1>>& cand,
          int metric, int objective, double min_gain, double floor, double skip_above,
          index_t max_passes, index_t max_flips, int guard, double guard_floor,
-         int threads) {
+         int threads, double angle_lo, double angle_hi) {
         flip_check(points, tets, neighbors, locked, guard);
         require(cand.shape(0) == tets.shape(0), "flip_quality: one cand per tet");
         require(0 <= metric && metric < 4, "flip_quality: metric must be 0..3");
@@ -494,6 +528,7 @@ void bind_flips(nb::module_& m) {
         opt.max_flips = max_flips;
         opt.guard = guard;
         opt.guard_floor = guard_floor;
+        opt.window = odt::angle_window(angle_lo, angle_hi);
         odt::flip::FlipMesh mesh;
         index_t counts[odt::flip::N_KINDS];
         {
@@ -508,7 +543,8 @@ void bind_flips(nb::module_& m) {
       nb::arg("cap"), nb::arg("cand"), nb::arg("metric"), nb::arg("objective"),
       nb::arg("min_gain"), nb::arg("floor"), nb::arg("skip_above"),
       nb::arg("max_passes"), nb::arg("max_flips"), nb::arg("guard"),
-      nb::arg("guard_floor"), nb::arg("threads"),
+      nb::arg("guard_floor"), nb::arg("threads"), nb::arg("angle_lo") = NAN,
+      nb::arg("angle_hi") = NAN,
       "Shewchuk's quality flips: (tets, neighbors, locked, parent, counts).");
   // the kernels' predicates and scores, for the tests
   m.def(
@@ -718,7 +754,7 @@ void bind_sweep(nb::module_& m) {
       [](PointsInOut& points, const TetsIn& tets, const In<index_t, nb::ndim<1>>& indptr,
          const In<index_t, nb::ndim<1>>& indices, const In<index_t, nb::ndim<1>>& class_ptr,
          const In<index_t, nb::ndim<1>>& class_idx, const In<double, nb::ndim<1>>& density,
-         bool use_guard, double guard, int threads) {
+         bool use_guard, double guard, int threads, double angle_lo, double angle_hi) {
         require(indptr.shape(0) == points.shape(0) + 1, "odt_sweep: indptr needs n + 1");
         require(density.shape(0) == 0 || density.shape(0) == tets.shape(0),
                 "odt_sweep: density needs one value per tet (or none)");
@@ -727,7 +763,9 @@ void bind_sweep(nb::module_& m) {
           nb::gil_scoped_release release;
           odt::odt_sweep(points_view(points), tets_view(tets), vec_view(indptr),
                          vec_view(indices), vec_view(class_ptr), vec_view(class_idx),
-                         vec_view(density), odt::SweepOptions{use_guard, guard, threads},
+                         vec_view(density),
+                         odt::SweepOptions{use_guard, guard, threads,
+                                           odt::angle_window(angle_lo, angle_hi)},
                          view);
         }
         return out;
@@ -735,8 +773,10 @@ void bind_sweep(nb::module_& m) {
       nb::arg("points"), nb::arg("tets"), nb::arg("indptr"), nb::arg("indices"),
       nb::arg("class_ptr"), nb::arg("class_idx"), nb::arg("density"),
       nb::arg("use_guard"), nb::arg("guard"), nb::arg("threads"),
+      nb::arg("angle_lo") = NAN, nb::arg("angle_hi") = NAN,
       "Gauss-Seidel ODT sweep over colour classes; points move in place. Returns "
-      "the outcome code of each class_idx entry.");
+      "the outcome code of each class_idx entry. angle_lo, angle_hi: the dihedral "
+      "window moves keep (radians; NaN: none).");
   m.def(
       "odt_targets",
       [](const PointsIn& points, const TetsIn& tets, const In<index_t, nb::ndim<1>>& indptr,

@@ -80,7 +80,8 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
 // waits until a neighbouring flip changes its surroundings.  The outer faces of
 // every flip's new tets are pushed.  B. Joe, CAGD 8 (1991) 123-142.
 void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
-                   double guard_floor, int threads, index_t* counts) {
+                   double guard_floor, const AngleWindow& window, int threads,
+                   index_t* counts) {
   for (int s = 0; s < N_KINDS; ++s) counts[s] = 0;
   const index_t m0 = m.n_used;
   // the first stack: every unlocked face (lower-numbered side) that is not
@@ -205,6 +206,9 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
           break;
         }
       }
+    }
+    if (n_new > 0 && !window_holds(points, m, w.old, n_old, w.newv, n_new, window)) {
+      n_new = 0;
     }
     if (n_new > 0 && apply_flip(m, w.old, n_old, w.newv, n_new, w)) {
       counts[kind] += 1;
@@ -386,6 +390,7 @@ void quality_pass(Points points, FlipMesh& m, QualityState& st,
                                          opt.guard, opt.guard_floor)) {
         continue;
       }
+      if (!window_holds(points, m, old, n_old, newv, n_new, opt.window)) continue;
       if (apply_flip(m, old, n_old, newv, n_new, w.f)) {
         counts[kind] += 1;
         n_flips += 1;

@@ -8,6 +8,7 @@
 
 #include <vector>
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 #include "flips.hpp"
 
@@ -20,9 +21,10 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
               int threads);
 
 // Joe's flip loop toward Delaunay (guard >= 0: also never lower that metric
-// below min(worst replaced tet, guard_floor)).  counts: N_KINDS per-kind flips.
+// below min(worst replaced tet, guard_floor); nor leave the dihedral window).  counts: N_KINDS per-kind flips.
 void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
-                   double guard_floor, int threads, index_t* counts);
+                   double guard_floor, const AngleWindow& window, int threads,
+                   index_t* counts);
 
 struct QualityOptions {
   int metric = 0;         // retriangulate.METRICS
@@ -34,6 +36,7 @@ struct QualityOptions {
   index_t max_flips = 0;
   int guard = -1;
   double guard_floor = 0.0;
+  AngleWindow window;  // no flip takes a dihedral angle out of it
 };
 
 // Shewchuk's quality flips: passes over the candidate tets (cand, one per

@@ -47,6 +47,10 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
         star_min(points, tets, indices, start, stop, v, x, p.guard, guard_q),
         p.guard_floor);
   }
+  const double window_max =
+      p.window.on
+          ? window_limit(star_window(points, tets, indices, start, stop, v, x, p.window))
+          : 0.0;
   const int mode = slide.mode[v];
   const double* dir = slide.direction[v];
   bool improved_any = false;
@@ -129,7 +133,8 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
       if (qn > q0 + 1e-12 && within_cap(slide, v, xt) &&
           (p.guard < 0 ||
            star_min(points, tets, indices, start, stop, v, xt, p.guard, guard_q) >=
-               guard_limit)) {
+               guard_limit) &&
+          keeps_window(points, tets, indices, start, stop, v, xt, p.window, window_max)) {
         x[0] = xt[0];
         x[1] = xt[1];
         x[2] = xt[2];

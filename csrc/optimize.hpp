@@ -2,6 +2,7 @@
 // moves to raise the minimum quality of its star.
 #pragma once
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 #include "optimize_common.hpp"
 
@@ -13,6 +14,7 @@ struct OptimizeParams {
   double active_gap;   // tets within this of the star's worst form the active set
   int guard;           // a second Metric id no step may lower below the limit, or -1
   double guard_floor;  // the guard's limit is min(its old star minimum, this)
+  AngleWindow window;  // no step takes a dihedral angle out of it
 };
 
 // Optimise colour class after colour class, a class's vertices in parallel on

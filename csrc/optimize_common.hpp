@@ -12,6 +12,7 @@
 #include <limits>
 #include <vector>
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 #include "tet.hpp"
 
@@ -131,6 +132,31 @@ inline StarSum star_sum(Points points, Tets tets, Vec<const index_t> indices,
     }
   }
   return out;
+}
+
+// The star's worst dihedral-window excess (angle_window.hpp) with v at x.
+inline double star_window(Points points, Tets tets, Vec<const index_t> indices,
+                          index_t start, index_t stop, index_t v, const double* x,
+                          const AngleWindow& window) {
+  double worst = -WINDOW_FLAT;
+  for (index_t j = start; j < stop; ++j) {
+    const index_t* q = tets[indices[j]];
+    const double* p0 = q[0] == v ? x : points[q[0]];
+    const double* p1 = q[1] == v ? x : points[q[1]];
+    const double* p2 = q[2] == v ? x : points[q[2]];
+    const double* p3 = q[3] == v ? x : points[q[3]];
+    worst = std::max(worst, window_excess(window, p0, p1, p2, p3));
+  }
+  return worst;
+}
+
+// Whether moving v to x keeps the window, given window_limit of the star's
+// excess before the move (a window that is off always holds).
+inline bool keeps_window(Points points, Tets tets, Vec<const index_t> indices,
+                         index_t start, index_t stop, index_t v, const double* x,
+                         const AngleWindow& window, double limit) {
+  return !window.on ||
+         star_window(points, tets, indices, start, stop, v, x, window) <= limit;
 }
 
 // Most tets around any of vertices, at least 1: the per-vertex scratch size.

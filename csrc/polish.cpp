@@ -38,6 +38,10 @@ index_t polish_mean(Points points, Tets tets, Stars stars, Vec<const index_t> ve
     if (s.worst <= 0.0) continue;
     const double limit = std::min(s.worst, p.floor);
     const double guard_limit = std::min(s.worst_guard, p.guard_floor);
+    const double window_max =
+        p.window.on ? window_limit(
+                          star_window(points, tets, indices, start, stop, v, x, p.window))
+                    : 0.0;
     double step = 0.05 * scale;
     bool improved = false;
     for (int it = 0; it < p.max_steps; ++it) {
@@ -61,7 +65,9 @@ index_t polish_mean(Points points, Tets tets, Stars stars, Vec<const index_t> ve
         const StarSum n =
             star_sum(points, tets, indices, start, stop, v, xt, metric, guard, true);
         if (n.total > s0 + 1e-12 && n.worst >= limit && n.worst_guard >= guard_limit &&
-            within_cap(slide, v, xt)) {
+            within_cap(slide, v, xt) &&
+            keeps_window(points, tets, indices, start, stop, v, xt, p.window,
+                         window_max)) {
           x[0] = xt[0];
           x[1] = xt[1];
           x[2] = xt[2];
@@ -146,6 +152,16 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
   if (worst <= 0.0) return false;
   const double limit = std::min(worst, p.floor);
   const double guard_limit = std::min(worst_guard, p.guard_floor);
+  double window_max = 0.0;
+  if (p.window.on) {
+    double old_excess = -WINDOW_FLAT;
+    for (index_t j = 0; j < n; ++j) {
+      const index_t* l = link + 3 * j;
+      old_excess = std::max(old_excess, window_excess(p.window, x, points[l[0]],
+                                                      points[l[1]], points[l[2]]));
+    }
+    window_max = window_limit(old_excess);
+  }
   const int mode = slide.mode[v];
   const double* dir = slide.direction[v];
   double step = 0.05 * scale;
@@ -179,6 +195,11 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
             break;
           }
         }
+      }
+      for (index_t j = 0; ok && p.window.on && j < n; ++j) {
+        const index_t* l = link + 3 * j;
+        ok = window_excess(p.window, xt, points[l[0]], points[l[1]], points[l[2]]) <=
+             window_max;
       }
       if (ok) {
         x[0] = xt[0];

@@ -2,6 +2,7 @@
 // raise the total quality of its star, under floors on its minima.
 #pragma once
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 #include "optimize_common.hpp"
 
@@ -11,6 +12,7 @@ struct PolishParams {
   int max_steps;       // ascent steps per vertex
   double floor;        // the star's minimum quality stays >= min(its old value, floor)
   double guard_floor;  // and its minimum guard >= min(its old value, guard_floor)
+  AngleWindow window;  // no step takes a dihedral angle out of it
 };
 
 // Any metric and guard (Metric ids): Gauss-Seidel over vertices in the given

@@ -227,5 +227,19 @@ bool guard_holds(Points points, const FlipMesh& m, const index_t* old, int n_old
   return true;
 }
 
+bool window_holds(Points points, const FlipMesh& m, const index_t* old, int n_old,
+                  const index_t (*newv)[4], int n_new, const AngleWindow& window) {
+  if (!window.on) return true;
+  double old_excess = -WINDOW_FLAT;
+  for (int s = 0; s < n_old; ++s) {
+    old_excess = std::max(old_excess, window_excess_row(points, window, m.tet(old[s])));
+  }
+  const double limit = window_limit(old_excess);
+  for (int s = 0; s < n_new; ++s) {
+    if (window_excess_row(points, window, newv[s]) > limit) return false;
+  }
+  return true;
+}
+
 }  // namespace flip
 }  // namespace odt

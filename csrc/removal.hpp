@@ -8,6 +8,7 @@
 // "Minimal triangulations of polygonal domains", Ann. Discrete Math. 9 (1980).
 #pragma once
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 #include "flips.hpp"
 
@@ -47,6 +48,11 @@ bool new_tets_pass(Points points, int metric, const index_t (*newv)[4], int n_ne
 // the measure `guard`.
 bool guard_holds(Points points, const FlipMesh& m, const index_t* old, int n_old,
                  const index_t (*newv)[4], int n_new, int guard, double guard_floor);
+
+// Whether the new tets keep the dihedral window (angle_window.hpp): inside it
+// where the replaced tets are, and less far out than the worst of them.
+bool window_holds(Points points, const FlipMesh& m, const index_t* old, int n_old,
+                  const index_t (*newv)[4], int n_new, const AngleWindow& window);
 
 }  // namespace flip
 }  // namespace odt

@@ -235,6 +235,16 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
                           corner_radius_ratio(x, points[l.a], points[l.b], points[l.c]));
     }
   }
+  double window_max = 0.0;
+  if (opts.window.on) {
+    double old_excess = -WINDOW_FLAT;
+    for (index_t j = 0; j < n; ++j) {
+      const Link& l = link[static_cast<std::size_t>(j)];
+      old_excess = std::max(
+          old_excess, window_excess(opts.window, x, points[l.a], points[l.b], points[l.c]));
+    }
+    window_max = window_limit(old_excess);
+  }
   double frac = 1.0;
   double x_new[3];
   for (int attempt = 0; attempt <= GUARD_SHORTENINGS; ++attempt) {
@@ -242,6 +252,7 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
     x_new[1] = vy + frac * d[1];
     x_new[2] = vz + frac * d[2];
     double q_after = std::numeric_limits<double>::infinity();
+    bool legal = true;
     for (index_t j = 0; j < n; ++j) {
       const Link& l = link[static_cast<std::size_t>(j)];
       const double* pa = points[l.a];
@@ -251,11 +262,18 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
       if (vol6 <= 6.0 * VOLUME_EPS * std::pow(longest_edge2(x_new, pa, pb, pc), 1.5)) {
         if (attempt == 0) return ILLEGAL;
         q_after = -1.0;
+        legal = false;
         break;
       }
       if (opts.use_guard) q_after = std::min(q_after, corner_radius_ratio(x_new, pa, pb, pc));
     }
-    if (!opts.use_guard || q_after >= std::min(q_before, opts.guard)) {
+    bool ok = legal && (!opts.use_guard || q_after >= std::min(q_before, opts.guard));
+    for (index_t j = 0; ok && opts.window.on && j < n; ++j) {
+      const Link& l = link[static_cast<std::size_t>(j)];
+      ok = window_excess(opts.window, x_new, points[l.a], points[l.b], points[l.c]) <=
+           window_max;
+    }
+    if (ok) {
       x[0] = x_new[0];
       x[1] = x_new[1];
       x[2] = x_new[2];

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 
+#include "angle_window.hpp"
 #include "arrays.hpp"
 
 namespace odt {
@@ -15,6 +16,9 @@ struct SweepOptions {
   bool use_guard = false;
   double guard = 0.0;
   int threads = 1;
+  // a move may not take the star's dihedral angles out of the window (or
+  // farther out); shortened like a guarded move
+  AngleWindow window;
 };
 
 // Gauss-Seidel sweep over colour classes (class_ptr, class_idx): each vertex of
