@@ -274,6 +274,15 @@ def improve_settings() -> Decorator:
             **env("QUALITY"),
         ),
         click.option(
+            "--keep-angles/--free-angles",
+            default=True,
+            show_default=True,
+            help="With the quality phase, the smallest and largest dihedral angle "
+            "end no worse than the input's (a run that widens them is redone with "
+            "them held, which can cost mean quality); --free-angles releases them.",
+            **env("KEEP_ANGLES"),
+        ),
+        click.option(
             "--boundary",
             type=click.Choice(["fixed", "slide"]),
             default="fixed",

@@ -76,7 +76,6 @@ class _Input:
     stage: str = ""
     group: str = ""
     since: float = 0.0
-    cycles: int = 0
     row: Any = None  # the live display's task id
 
 
@@ -173,14 +172,13 @@ class Display:
                 self.note(f"{state.label}: {ev.info['announce']}")
             self._update(state, self._label(ev.name, ev.group))
         elif ev.kind == "cycle":
-            state.cycles += 1
             total = int(ev.info.get("total", self.cycles))
             self._say(f"{state.label}: {cycle_text(ev.info, total, self.verbosity)}")
             self._update(
                 state,
                 f"cycle {ev.info['cycle']}/{total}: min {ev.info['rho_min']:.3f} "
                 f"mean {ev.info['rho_mean']:.3f}",
-                completed=state.cycles,
+                completed=int(ev.info["cycle"]),
                 total=total,
             )
         elif ev.kind == "done":

@@ -99,6 +99,13 @@ class Outcome:
         return self.report
 
 
+# What the display says when improve reruns with the dihedral range kept.
+ANGLE_RERUN_NOTE = (
+    "the run widened the input's dihedral range; running again with it kept "
+    "(--free-angles skips this)"
+)
+
+
 class Tracker:
     """Times the stages of one task and reports them (and its cycles) to a sink.
 
@@ -126,6 +133,12 @@ class Tracker:
 
     def engine_stage(self, name: str, seconds: float) -> None:
         """``improve(on_stage=...)``: "cycles", the final phase's steps, "checks"."""
+        from .engine.improve import ANGLE_RERUN  # loaded: improve is running
+
+        if name == ANGLE_RERUN:
+            # the whole run again: its time counts as cycles; say why it runs
+            self.stage(name, "cycles", announce=ANGLE_RERUN_NOTE)
+            return
         group = name if name in ("cycles", "checks") else "quality_phase"
         self.stage(name, group)
 

@@ -217,11 +217,13 @@ def test_overshooting_odt_moves_are_shortened_not_discarded():
     # an anisotropic mesh (min 0.165): unguarded, every cycle's ODT moves leave
     # tets below the input's worst that the repair cannot lift, so every cycle was
     # discarded and the run returned mean 0.298; the shortened, guarded moves
-    # keep the worst and the cycles' gains (0.40 measured)
+    # keep the worst and the cycles' gains (0.44 measured).  With the angles
+    # free: held at the input's 4.1-104.7 degrees (the default) the mean stays
+    # 0.298 (test_angle_window)
     from odt_cli.io import read_mesh
 
     mesh = read_mesh(shared_mesh("cylinder_plate_gmsh.vtk"))
-    res = improve(mesh)
+    res = improve(mesh, ImproveOptions(keep_angles=False))
     assert violations(mesh, res.mesh) == []
     rho_in = radius_ratio_by_solve(mesh.points[mesh.tets])
     rho = radius_ratio_by_solve(res.mesh.points[res.mesh.tets])

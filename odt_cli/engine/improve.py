@@ -34,7 +34,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -49,7 +49,7 @@ from .kernels import (
 )
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
-from .quality import QualitySummary, summarize
+from .quality import QualitySummary, summarize, tet_measure_columns
 from .quality_phase import QUALITY_CHOICES, polish, repair, worst
 from .retriangulate import flip_to_delaunay
 from .sizing import (
@@ -136,6 +136,13 @@ class ImproveOptions:
         the quality phase, a cycle that ends below the input's worst tet even
         with guarded flips is redone with this guard at the input's worst, and
         the guard stays on.
+    keep_angles : bool
+        With the quality phase: neither dihedral figure of the report (smallest,
+        largest angle) ends worse than the input's.  A run that widens the
+        input's range is redone with every move and flip held inside it (a
+        window on top of the other guards, csrc/angle_window.hpp), which can
+        cost mean radius ratio (``ImproveResult.notes["angles"]`` says how
+        much).  ``False`` releases the angles.
     """
 
     cycles: int = 10
@@ -157,6 +164,7 @@ class ImproveOptions:
     slide_tolerance: float = 0.0
     smooth_guard: float | None = None
     sizing: str = "input"
+    keep_angles: bool = True
 
     def __post_init__(self) -> None:
         if self.sizing not in SIZING_CHOICES:
@@ -220,6 +228,9 @@ class CycleRecord:
 # The cycles' guard (see _cycle), switched on when a cycle leaves the worst tet
 # below the input's.
 GUARD_NONE, GUARD_FLIPS = 0, 1
+
+# The stage of improve() that reruns a run which widened the dihedral range.
+ANGLE_RERUN = "rerun keeping the angles"
 
 # Tets below this radius ratio count as "bad" in the account of what remains.
 BAD_RHO = 0.1
@@ -302,7 +313,9 @@ def improve(
         final phase (``"quality flips"``, ``"dihedral repair"``, ``"dihedral
         finish"``, ``"polish round k"``, ``"final dihedral repair"``, ``"final
         dihedral finish"``, ``"last resort"``), then ``"checks"`` (the final
-        invariant check and measures).
+        invariant check and measures); after them ``"rerun keeping the angles"``
+        (``ANGLE_RERUN``) and the stages again if the run widened the input's
+        dihedral range (see ``keep_angles``).
 
     Returns
     -------
@@ -310,9 +323,73 @@ def improve(
         ``mesh`` keeps the vertex count, every constrained vertex and face, and
         the total and per-region volume.  With the quality phase its minimum
         radius ratio is never below the input's (if the last cycle's is, the
-        best cycle is returned); the paper's method alone is returned as it ends.
+        best cycle is returned), and with ``keep_angles`` its dihedral angles stay
+        within the input's range; the paper's method alone is returned as it ends.
     """
     opts = options or ImproveOptions()
+    start = time.perf_counter()
+    result = _improve(
+        mesh, opts, on_cycle=on_cycle, size_field=size_field, on_stage=on_stage
+    )
+    if not (opts.quality_phase and opts.keep_angles):
+        return result
+    widened = _widened_angles(result.before, result.after)
+    if not widened:
+        return result
+    # the free run widened the input's dihedral range: run again with every move
+    # and flip held inside it (the window slows a run and can cost mean, so it
+    # is only on where needed)
+    if on_stage is not None:
+        on_stage(ANGLE_RERUN, time.perf_counter() - start)
+    kept = _improve(
+        mesh,
+        opts,
+        on_cycle=on_cycle,
+        size_field=size_field,
+        on_stage=on_stage,
+        angles=input_angles(result.before),
+    )
+    b, a, f = kept.before, kept.after, result.after
+    notes = dict(kept.notes)
+    notes["angles"] = (
+        f"dihedral angles held within the input's {_angle_range(b)} (free, the run "
+        f"reached {_angle_range(f)} and a mean radius ratio of "
+        f"{f.radius_ratio_mean:.4f} against {a.radius_ratio_mean:.4f}); "
+        "--free-angles releases them (keep_angles=False in the API)"
+    )
+    return replace(
+        kept,
+        stop_reason=f"{kept.stop_reason}; rerun with the input's dihedral range kept "
+        f"({widened} went beyond it)",
+        seconds=time.perf_counter() - start,
+        notes=notes,
+    )
+
+
+def _angle_range(summary: QualitySummary) -> str:
+    return f"{summary.dihedral_min_deg:.1f}-{summary.dihedral_max_deg:.1f} degrees"
+
+
+def _widened_angles(before: QualitySummary, after: QualitySummary) -> str:
+    """Which of the report's dihedral figures ``after`` makes worse ("" if none)."""
+    if after.dihedral_min_deg < before.dihedral_min_deg:
+        return "the smallest dihedral angle"
+    if after.dihedral_max_deg > before.dihedral_max_deg:
+        return "the largest dihedral angle"
+    return ""
+
+
+def _improve(
+    mesh: TetMesh,
+    opts: ImproveOptions,
+    *,
+    on_cycle: Callable[[CycleRecord], None] | None,
+    size_field: npt.ArrayLike | None,
+    on_stage: Callable[[str, float], None] | None,
+    angles: tuple[float, float] | None = None,
+) -> ImproveResult:
+    """One run of :func:`improve`, its moves and flips held within the dihedral
+    window ``angles`` (radians) if given."""
     start = time.perf_counter()
 
     def enter(name: str) -> None:
@@ -340,6 +417,7 @@ def improve(
     # the quality phase may also move the boundary vertices that can slide
     q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
     state = order.state(mesh, work_slide)
+    state.angles = angles
     # a field without a grading (a uniform mesh's own sizes) runs formula (5)
     weighted = sizing_name != "uniform" and is_graded(target)
     if weighted:
@@ -349,7 +427,7 @@ def improve(
         state.size_gain = np.ones(len(state.sizes))
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
-    last_good = snapshot(state)
+    last_good = initial = snapshot(state)
     # the input's worst radius ratio, less a hair: the compiled and the numpy
     # measures differ in the last bits, and an unchanged locked sliver must count
     # as "not worse"
@@ -435,13 +513,19 @@ def improve(
             restore(state, best)
     enter("checks")
     final = order.mesh(mesh, state)
-    rho_ids = METRIC_IDS["radius_ratio"]
-    if float(tet_qualities(final.points, final.tets, rho_ids).min()) < in_min:
+    worse = _worse_figure(final, before, in_min, state.angles)
+    if worse:
         if opts.quality_phase:
-            # never return a mesh whose worst tet is worse than the input's
+            # never return a mesh whose worst tet (or, with keep_angles, whose
+            # dihedral range) is worse than the input's: the best cycle, or the
+            # input if even that is (the guards make both unreachable)
             restore(state, best)
             final = order.mesh(mesh, state)
-            stop_reason += "; returned the best cycle"
+            stop_reason += f"; {worse} fell below the input's, returned the best cycle"
+            if _worse_figure(final, before, in_min, state.angles):
+                restore(state, initial)
+                final = order.mesh(mesh, state)
+                stop_reason += "; that too, returned the input's"
         else:
             # the paper's method alone is reported as it is: ODT + Delaunay is
             # blind to slivers and can lower the worst tet
@@ -555,6 +639,7 @@ def _cycle(
         min_quality=smooth_guard,
         rng=rng,
         density=_density(state),
+        angles=state.angles,
     )
     state.points = smooth.points
     n_flips = state.flipped(
@@ -565,6 +650,7 @@ def _cycle(
             neighbors=state.neighbors,
             guard_metric="radius_ratio" if guard >= GUARD_FLIPS else None,
             guard_floor=max(in_min, opts.threshold),
+            angles=state.angles,
         )
     )
     q_flips = optimized = 0
@@ -575,6 +661,38 @@ def _cycle(
         current = input_sizes(state.points, state.tets)
         state.size_gain = corrected_sizes(state.sizes, current, state.size_gain)
     return smooth, n_flips, q_flips, optimized
+
+
+def input_angles(before: QualitySummary) -> tuple[float, float]:
+    """The dihedral window of ``keep_angles``: the input's smallest and largest
+    dihedral angle, in radians."""
+    return (
+        float(np.radians(before.dihedral_min_deg)),
+        float(np.radians(before.dihedral_max_deg)),
+    )
+
+
+def _worse_figure(
+    final: TetMesh,
+    before: QualitySummary,
+    in_min: float,
+    angles: tuple[float, float] | None,
+) -> str:
+    """Which figure of the report ``final`` makes worse than the input's ("" if
+    none): the worst radius ratio (below ``in_min``), and with ``angles`` the
+    smallest and largest dihedral angle, measured as the report measures them."""
+    meas = tet_measure_columns(final.points, final.tets)
+    if len(meas) == 0:
+        return ""
+    rho = np.where(meas[:, 0] > 0, meas[:, 1], -meas[:, 1])  # signed, as tet_qualities
+    if float(rho.min()) < in_min:
+        return "the worst radius ratio"
+    if angles is not None:
+        if float(np.degrees(meas[:, 2].min())) < before.dihedral_min_deg:
+            return "the smallest dihedral angle"
+        if float(np.degrees(meas[:, 3].max())) > before.dihedral_max_deg:
+            return "the largest dihedral angle"
+    return ""
 
 
 def _density(state: State) -> FloatArray | None:

@@ -24,6 +24,35 @@ IndexArray = npt.NDArray[np.int64]
 METRIC_IDS = {"radius_ratio": 0, "dihedral": 1, "mean_ratio": 2, "combined": 3}
 
 
+# The dihedral-angle window (smallest, largest angle allowed, radians) that the
+# moves and flips keep (csrc/angle_window.hpp), or None for no window.
+Angles = tuple[float, float] | None
+
+
+def angle_args(angles: Angles) -> dict[str, float]:
+    """The ``angle_lo`` / ``angle_hi`` keywords of the kernels (NaN: no window)."""
+    if angles is None:
+        return {"angle_lo": np.nan, "angle_hi": np.nan}
+    return {"angle_lo": float(angles[0]), "angle_hi": float(angles[1])}
+
+
+def window_excess(points: FloatArray, tets: IndexArray, angles: Angles) -> FloatArray:
+    """How far each tet's dihedral angles leave the window ``angles``: at most 0
+    inside, on the sine scale of the kernels' guard (csrc/angle_window.hpp)."""
+    if angles is None:
+        return np.full(len(tets), -np.inf)
+    return _core.window_excess(points, tets, *angles, core.threads())
+
+
+def keeps_window(
+    old_excess: FloatArray, new_excess: FloatArray
+) -> npt.NDArray[np.bool_]:
+    """The kernels' rule for a move or flip (csrc/angle_window.hpp): the new tets'
+    worst excess at most ``max(old worst, 0) - WINDOW_MARGIN``."""
+    limit = np.maximum(old_excess, 0.0) - _core.WINDOW_MARGIN
+    return np.asarray(new_excess <= limit)
+
+
 def tet_qualities(points: FloatArray, tets: IndexArray, metric: int) -> FloatArray:
     """Signed quality of every tet by metric id (see ``METRIC_IDS``)."""
     return _core.tet_qualities(points, tets, metric, core.threads())

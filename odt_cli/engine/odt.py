@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import core
+from .kernels import Angles, angle_args, keeps_window, window_excess
 from .quality import radius_ratios
 from .topology import (
     TET_EDGES,
@@ -280,6 +281,7 @@ def smooth_odt(
     min_quality: float | None = None,
     rng: np.random.Generator | int | None = None,
     density: FloatArray | None = None,
+    angles: Angles = None,
 ) -> SmoothResult:
     """Move every movable vertex to its ODT position (5), legally.
 
@@ -306,6 +308,10 @@ def smooth_odt(
         A density per tet: the moves minimise the density-weighted energy
         instead of (4) (see :func:`weighted_targets`); ``None`` is the paper's
         formula (5).  The legality check and the fallback are the same.
+    angles : (lo, hi), optional
+        A dihedral-angle window in radians: a move (a fallback position too) is
+        refused when it takes a star's angles out of it, or farther out; the
+        sweep first tries shorter steps, as for ``min_quality``.
 
     Returns
     -------
@@ -337,6 +343,7 @@ def smooth_odt(
             min_quality is not None,
             min_quality or 0.0,
             core.threads(),
+            **angle_args(angles),
         )
         illegal_idx = np.sort(class_idx[outcome == _ILLEGAL])
         totals[0] = np.count_nonzero(outcome == _MOVED)
@@ -346,7 +353,7 @@ def smooth_odt(
             # illegal vertices may be neighbours: place one colour class at a time
             for batch in color_classes(tets, len(pts), illegal_idx, (indptr, indices)):
                 pts, placed = _place_by_fallback(
-                    pts, tets, indptr, indices, batch, min_quality, gen
+                    pts, tets, indptr, indices, batch, min_quality, gen, angles
                 )
                 totals[2] += placed
         totals[0] += totals[2]
@@ -364,8 +371,9 @@ def smooth_odt(
             min_quality,
             gen,
             density,
+            angles,
         )
-        new = _undo_inversions(pts, new, tets, vertex_idx)
+        new = _undo_inversions(pts, new, tets, vertex_idx, angles)
         counts[0] = int(
             np.count_nonzero((new[vertex_idx] != pts[vertex_idx]).any(axis=1))
         )
@@ -395,6 +403,7 @@ def _move_batch(
     min_quality: float | None,
     gen: np.random.Generator,
     density: FloatArray | None = None,
+    angles: Angles = None,
 ) -> tuple[FloatArray, npt.NDArray[np.int64]]:
     if density is None:
         targets = odt_targets(pts, tets, batch, entries)
@@ -404,6 +413,7 @@ def _move_batch(
     check = check_moves(pts, tets, entries, targets)
     legal = inside & check.legal
     accept = _accept(check, min_quality) & legal
+    accept &= _keeps_window(pts, tets, entries, targets, angles)
     guarded = int(np.count_nonzero(legal & ~accept))
     new = pts.copy()
     new[batch[accept]] = targets[accept]
@@ -411,7 +421,7 @@ def _move_batch(
     placed = 0
     if len(illegal_pos) and fallback == "chaos-bfgs":
         new, placed = _place_by_fallback(
-            new, tets, indptr, indices, batch[illegal_pos], min_quality, gen
+            new, tets, indptr, indices, batch[illegal_pos], min_quality, gen, angles
         )
     moved = int(np.count_nonzero(accept)) + placed
     illegal = len(illegal_pos)
@@ -429,11 +439,12 @@ def _place_by_fallback(
     batch: IndexArray,
     min_quality: float | None,
     gen: np.random.Generator,
+    angles: Angles = None,
 ) -> tuple[FloatArray, int]:
     """Solve the constrained model (8) for an independent set and apply what passes.
 
-    Every returned position is checked again (signed volumes, and the guard) against
-    the current coordinates before it is applied.
+    Every returned position is checked again (signed volumes, the guard and the
+    angle window) against the current coordinates before it is applied.
     """
     from .fallback import solve_fallback
 
@@ -445,29 +456,63 @@ def _place_by_fallback(
     entries = star_entries(indptr, indices, tets, sub)
     check = check_moves(pts, tets, entries, res.positions[ok_pos])
     good = _accept(check, min_quality)
+    good &= _keeps_window(pts, tets, entries, res.positions[ok_pos], angles)
     out = pts.copy()
     out[sub[good]] = res.positions[ok_pos][good]
     return out, int(np.count_nonzero(good))
 
 
+def _keeps_window(
+    points: FloatArray,
+    tets: IndexArray,
+    entries: StarEntries,
+    targets: FloatArray,
+    angles: Angles,
+) -> BoolArray:
+    """Whether each move of a batch keeps the angle window, by the kernels' rule
+    (:func:`kernels.keeps_window`): its star's new worst excess against its old."""
+    p = len(targets)
+    if angles is None:
+        return np.ones(p, dtype=bool)
+    rows = tets[entries.tet_idx]
+    moved = rows.copy()
+    # the targets as extra points, so the kernel measures the moved stars
+    moved[np.arange(len(rows)), entries.slot] = len(points) + entries.vertex_pos
+    ext = np.concatenate([points, targets])
+    old = np.full(p, -np.inf)
+    new = np.full(p, -np.inf)
+    np.maximum.at(old, entries.vertex_pos, window_excess(points, rows, angles))
+    np.maximum.at(new, entries.vertex_pos, window_excess(ext, moved, angles))
+    return keeps_window(old, new)
+
+
 def _undo_inversions(
-    old: FloatArray, new: FloatArray, tets: IndexArray, batch: IndexArray
+    old: FloatArray,
+    new: FloatArray,
+    tets: IndexArray,
+    batch: IndexArray,
+    angles: Angles = None,
 ) -> FloatArray:
     """Undo simultaneous moves until no tet is inverted or flat (Jacobi mode).
 
     Each move was legal with its neighbours fixed; moved together, neighbours can
-    still invert a shared tet.  Every round puts back the moved corners of the bad
-    tets; with all moves undone the old, valid mesh returns, so this terminates.
+    still invert a shared tet (or, with ``angles``, take it out of the window).
+    Every round puts back the moved corners of the bad tets; with all moves undone
+    the old, valid mesh returns, so this terminates.
     """
     pts = new.copy()
     moved = np.zeros(len(pts), dtype=bool)
     moved[batch] = (new[batch] != old[batch]).any(axis=1)
+    old_excess = window_excess(old, tets, angles) if angles is not None else None
     while True:
         tp = pts[tets]
         vol = np.linalg.det(tp[:, 1:] - tp[:, :1]) / 6.0
         d = tp[:, TET_EDGES[:, 1]] - tp[:, TET_EDGES[:, 0]]
         scale = np.einsum("mei,mei->me", d, d).max(axis=1) ** 1.5
         bad = vol <= VOLUME_EPS * scale
+        if old_excess is not None:
+            touched = moved[tets].any(axis=1)
+            bad |= touched & ~keeps_window(old_excess, window_excess(pts, tets, angles))
         if not bad.any():
             return pts
         corners = tets[bad].reshape(-1)

@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import core
-from .kernels import METRIC_IDS
+from .kernels import METRIC_IDS, Angles, angle_args
 from .topology import color_class_arrays, vertex_tets
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,6 +96,7 @@ def optimize_vertices(
     guard: str | None = None,
     guard_floor: float = 0.0,
     slide: SlideConstraints | None = None,
+    angles: Angles = None,
 ) -> OptimizeResult:
     """Move each listed vertex to raise the minimum quality of its star.
 
@@ -126,6 +127,9 @@ def optimize_vertices(
     slide : SlideConstraints, optional
         Boundary vertices that may slide: within their plane (mode 1) or along
         their line (mode 2); every other listed vertex moves freely.
+    angles : (lo, hi), optional
+        A dihedral-angle window in radians no step takes a star's angles out of
+        (or farther out, where one already is).
 
     Returns
     -------
@@ -158,6 +162,7 @@ def optimize_vertices(
         float(guard_floor),
         *_slide_arrays(slide, len(pts)),
         core.threads(),
+        **angle_args(angles),
     )
     return OptimizeResult(pts, int(moved))
 
@@ -173,6 +178,7 @@ def smooth_mean_quality(
     guard: str = "dihedral",
     guard_floor: float = 0.0,
     slide: SlideConstraints | None = None,
+    angles: Angles = None,
 ) -> OptimizeResult:
     """Move each listed vertex to raise the total quality of its star.
 
@@ -190,6 +196,8 @@ def smooth_mean_quality(
     metric, guard : {"radius_ratio", "dihedral", "mean_ratio", "combined"}
     max_steps : int
     floor, guard_floor : float
+    slide, angles
+        As in :func:`optimize_vertices`.
 
     Returns
     -------
@@ -221,6 +229,7 @@ def smooth_mean_quality(
             float(guard_floor),
             *_slide_arrays(slide, len(pts)),
             core.threads(),
+            **angle_args(angles),
         )
         return OptimizeResult(pts, int(moved))
     moved = _core.polish_mean(
@@ -235,5 +244,6 @@ def smooth_mean_quality(
         METRIC_IDS[guard],
         float(guard_floor),
         *_slide_arrays(slide, len(pts)),
+        **angle_args(angles),
     )
     return OptimizeResult(pts, int(moved))

@@ -92,6 +92,7 @@ def repair(
                 state.tets,
                 state.locked,
                 neighbors=state.neighbors,
+                angles=state.angles,
                 metric=flip_metric,
                 candidate_mask=candidates,
                 skip_above=SKIP_ABOVE,
@@ -103,7 +104,12 @@ def repair(
         return flips, 0
     vs = worst_first(state.tets, q, bad, movable)
     opt = optimize_vertices(
-        state.points, state.tets, vs, metric=opt_metric, slide=state.slide
+        state.points,
+        state.tets,
+        vs,
+        metric=opt_metric,
+        slide=state.slide,
+        angles=state.angles,
     )
     state.points = opt.points
     flips += state.flipped(
@@ -112,6 +118,7 @@ def repair(
             state.tets,
             state.locked,
             neighbors=state.neighbors,
+            angles=state.angles,
             metric=flip_metric,
             candidate_mask=state.qualities(opt_metric) < limit,
         )
@@ -264,6 +271,7 @@ def dihedral_finish(
                     state.tets,
                     state.locked,
                     neighbors=state.neighbors,
+                    angles=state.angles,
                     metric="min_sine_rho",
                     candidate_mask=bad,
                 )
@@ -281,6 +289,7 @@ def dihedral_finish(
             guard="radius_ratio",
             guard_floor=rho_guard,
             slide=state.slide,
+            angles=state.angles,
         ).points
 
 
@@ -314,6 +323,7 @@ def polish_round(
         guard="dihedral",
         guard_floor=dihedral_floor,
         slide=state.slide,
+        angles=state.angles,
     )
     state.points = res.points
     if last_flips < POLISH_FLIP_SKIP * len(state.tets):
@@ -326,6 +336,7 @@ def polish_round(
             state.tets,
             state.locked,
             neighbors=state.neighbors,
+            angles=state.angles,
             metric=flip_metric,
             objective="sum",
             floor=floor,

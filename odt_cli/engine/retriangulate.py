@@ -54,6 +54,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import core
+from .kernels import Angles, angle_args
 from .topology import tet_neighbors
 
 _core = core.load()
@@ -153,6 +154,7 @@ def flip_to_delaunay(
     max_flips: int | None = None,
     guard_metric: str | None = None,
     guard_floor: float = np.inf,
+    angles: Angles = None,
 ) -> FlipResult:
     """Flip unlocked faces until every one of them is locally Delaunay.
 
@@ -189,6 +191,9 @@ def flip_to_delaunay(
         With ``guard_metric``, veto only flips whose new tets score below
         ``min(worst replaced tet, guard_floor)``: a flip may lower the local
         minimum as long as it stays at or above ``guard_floor`` (default: never).
+    angles : (lo, hi), optional
+        A dihedral-angle window in radians: a flip is also vetoed when a new tet
+        has an angle outside it (or farther outside than the worst tet replaced).
 
     Returns
     -------
@@ -235,6 +240,7 @@ def flip_to_delaunay(
         guard=guard,
         guard_floor=float(guard_floor),
         threads=core.threads(),
+        **angle_args(angles),
     )
     return _result(*out)
 
@@ -255,6 +261,7 @@ def flip_to_quality(
     skip_above: float | None = None,
     guard_metric: str | None = None,
     guard_floor: float = np.inf,
+    angles: Angles = None,
 ) -> FlipResult:
     """Flip wherever that raises the minimum (or the mean) quality.
 
@@ -327,6 +334,8 @@ def flip_to_quality(
         makes a pass over a good mesh much cheaper.  With ``"min"`` every flip
         that can raise a minimum below ``skip_above`` is still tried; flips among
         tets that all score above it are not.  Default: no tet is skipped.
+    guard_metric, guard_floor, angles
+        As in :func:`flip_to_delaunay`.
 
     Returns
     -------
@@ -385,6 +394,7 @@ def flip_to_quality(
         guard=guard,
         guard_floor=float(guard_floor),
         threads=core.threads(),
+        **angle_args(angles),
     )
     return _result(*out)
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import METRIC_IDS, tet_qualities
+from .kernels import METRIC_IDS, Angles, tet_qualities
 from .mesh import TetMesh
 from .optimize import SlideConstraints
 from .topology import locality_order
@@ -42,6 +42,9 @@ class State:
     # and the controller's correction of the density's sizes (see _cycle)
     sizes: FloatArray | None = None
     size_gain: FloatArray | None = None
+    # the dihedral window (radians) the moves and flips keep: the input's
+    # smallest and largest angle (ImproveOptions.keep_angles), or None
+    angles: Angles = None
     # metric -> (points, tets it was measured on, qualities); the arrays are only
     # ever replaced, never changed in place, so identity tells a fresh value
     _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
