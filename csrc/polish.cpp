@@ -213,7 +213,8 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     if (!accepted) break;
     improved = true;
     step = std::min(2.0 * trial, 0.2 * scale);
-    total = rho_total(x, points, link, n, g);
+    // the next step's gradient (none after the last step)
+    if (it + 1 < p.max_steps) total = rho_total(x, points, link, n, g);
   }
   if (improved) {
     points[v][0] = x[0];
