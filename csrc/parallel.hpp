@@ -1,4 +1,4 @@
-// A static-partition parallel loop over [begin, end).
+// A parallel loop over [begin, end), in blocks handed out in turn.
 //
 // Every iteration must be independent (a colour class, a whole-mesh scan), so the
 // result does not depend on the thread count; the caller passes the count
@@ -6,6 +6,7 @@
 #pragma once
 
 #include <algorithm>
+#include <atomic>
 #include <thread>
 #include <vector>
 
@@ -23,17 +24,23 @@ void parallel_for(index_t begin, index_t end, int threads, F&& body,
     for (index_t i = begin; i < end; ++i) body(i);
     return;
   }
+  // blocks handed out in turn (about 16 per thread): iterations cost unequally
+  // (a boundary vertex's star against an interior one's), and a static split
+  // left one thread waiting for the other
+  const index_t block = std::max<index_t>(16, n / (16 * t));
+  std::atomic<index_t> next{begin};
+  auto work = [&] {
+    for (;;) {
+      const index_t lo = next.fetch_add(block, std::memory_order_relaxed);
+      if (lo >= end) return;
+      const index_t hi = std::min(end, lo + block);
+      for (index_t i = lo; i < hi; ++i) body(i);
+    }
+  };
   std::vector<std::thread> pool;
   pool.reserve(static_cast<std::size_t>(t - 1));
-  const index_t chunk = (n + t - 1) / t;
-  for (index_t w = 1; w < t; ++w) {
-    const index_t lo = begin + w * chunk, hi = std::min(end, lo + chunk);
-    if (lo >= hi) break;
-    pool.emplace_back([lo, hi, &body] {
-      for (index_t i = lo; i < hi; ++i) body(i);
-    });
-  }
-  for (index_t i = begin; i < std::min(end, begin + chunk); ++i) body(i);
+  for (index_t w = 1; w < t; ++w) pool.emplace_back(work);
+  work();
   for (auto& th : pool) th.join();
 }
 
