@@ -303,6 +303,7 @@ def improve_dict(
         "bad": result.bad.as_dict() if result.bad is not None else None,
         "boundary_shift": result.boundary_shift,
         "size": result.size.as_dict() if result.size is not None else None,
+        "notes": dict(result.notes),
         "cycles": [record.as_dict() for record in result.history],
     }
     if surface is not None:

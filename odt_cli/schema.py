@@ -42,6 +42,9 @@ A *stats object* (an ``odt stats`` line, and ``input`` / ``output`` below)
     ``size`` {``sizing`` (str: "input", "uniform" or "field"),
     ``ratio_median``, ``ratio_p5``, ``ratio_p95``, ``moved_share``,
     ``moved_above`` (float)},
+    ``notes`` (dict: topic -> the report's one line on what the user can do
+    about the result; ``angles`` when the run was redone with the input's
+    dihedral range kept, ``embedded`` when listed triangles hold most bad tets),
     ``cycles`` (list of {``cycle``, ``moved``, ``illegal``, ``fallback``,
     ``kept``, ``guarded``, ``flips``, ``quality_flips``, ``optimized`` (int),
     ``seconds`` (float), ``radius_ratio`` {``min``, ``mean``},
@@ -125,6 +128,7 @@ KEYS: dict[str, dict[str, tuple[type, str]]] = {
         "bad": (dict, "ok"),
         "boundary_shift": (float, "ok"),
         "size": (dict, "ok"),
+        "notes": (dict, "ok"),
         "cycles": (list, "ok"),
         "surface": (dict, "surface"),
     },

@@ -163,6 +163,9 @@ def test_cli_free_angles_releases_them(stretched: TetMesh, tmp_path) -> None:
     lo = reports["--keep-angles"]["input"]["dihedral_deg"]["min"]
     assert reports["--keep-angles"]["range"][0] >= lo - 1e-9
     assert reports["--free-angles"]["range"][0] < lo
+    # the JSON says why the run took longer, and --free-angles has no such note
+    assert "--free-angles" in reports["--keep-angles"]["notes"]["angles"]
+    assert reports["--free-angles"]["notes"] == {}
 
 
 @pytest.mark.parametrize(
