@@ -22,6 +22,7 @@
 #include <cmath>
 
 #include "arrays.hpp"
+#include "tet.hpp"
 
 namespace odt {
 
@@ -60,20 +61,10 @@ inline double angle_order(double s, double c) {
 inline double window_excess(const AngleWindow& w, const double* p0, const double* p1,
                             const double* p2, const double* p3) {
   const double* p[4] = {p0, p1, p2, p3};
-  // face k omits vertex k (topology.TET_FACES); the normals' orientation does
-  // not matter to the angle between them
-  static constexpr int face[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
   double nrm[4][3];
+  face_normals(p, nrm);  // their orientation does not matter to the angles
   double inv[4];
   for (int k = 0; k < 4; ++k) {
-    const double* a = p[face[k][0]];
-    const double* b = p[face[k][1]];
-    const double* c = p[face[k][2]];
-    const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
-    const double vx = c[0] - a[0], vy = c[1] - a[1], vz = c[2] - a[2];
-    nrm[k][0] = uy * vz - uz * vy;
-    nrm[k][1] = uz * vx - ux * vz;
-    nrm[k][2] = ux * vy - uy * vx;
     const double len = std::sqrt(nrm[k][0] * nrm[k][0] + nrm[k][1] * nrm[k][1] +
                                  nrm[k][2] * nrm[k][2]);
     if (!(len > 0.0)) return WINDOW_FLAT;

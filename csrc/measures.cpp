@@ -67,19 +67,8 @@ void tet_measures(Points points, Tets tets, double* out, int threads) {
     const index_t* c = tets[t];
     const double* p[4] = {points[c[0]], points[c[1]], points[c[2]], points[c[3]]};
     const double vol6 = corner_volume6(p[0], p[1], p[2], p[3]);
-    // face k omits vertex k, ordered as topology.TET_FACES (outward normals)
-    static constexpr int face[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
     double nrm[4][3];
-    for (int k = 0; k < 4; ++k) {
-      const double* a = p[face[k][0]];
-      const double* b = p[face[k][1]];
-      const double* cc = p[face[k][2]];
-      const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
-      const double wx = cc[0] - a[0], wy = cc[1] - a[1], wz = cc[2] - a[2];
-      nrm[k][0] = uy * wz - uz * wy;
-      nrm[k][1] = uz * wx - ux * wz;
-      nrm[k][2] = ux * wy - uy * wx;
-    }
+    face_normals(p, nrm);
     // interior dihedral angle = pi - angle between the outward normals, by atan2
     // as quality.dihedral_angles (accurate near 0 and pi)
     double lo = std::numeric_limits<double>::infinity();

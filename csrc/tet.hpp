@@ -55,6 +55,22 @@ inline double corner_radius_ratio(const double* p0, const double* p1, const doub
   return std::min(rho, 1.0);
 }
 
+// The normals of the four faces, of length twice the face's area: face k omits
+// corner k, ordered as topology.TET_FACES (outward for a positive tet).
+inline void face_normals(const double* const p[4], double nrm[4][3]) {
+  static constexpr int face[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
+  for (int k = 0; k < 4; ++k) {
+    const double* a = p[face[k][0]];
+    const double* b = p[face[k][1]];
+    const double* c = p[face[k][2]];
+    const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
+    const double wx = c[0] - a[0], wy = c[1] - a[1], wz = c[2] - a[2];
+    nrm[k][0] = uy * wz - uz * wy;
+    nrm[k][1] = uz * wx - ux * wz;
+    nrm[k][2] = ux * wy - uy * wx;
+  }
+}
+
 // Square of the longest edge.
 inline double longest_edge2(const double* p0, const double* p1, const double* p2,
                             const double* p3) {
