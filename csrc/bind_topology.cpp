@@ -16,6 +16,8 @@ using namespace odt::bind;
 namespace {
 
 using MaskIn = In<bool, nb::shape<-1, 4>>;
+using IndexIn = In<index_t, nb::ndim<1>>;
+using EdgesIn = In<index_t, nb::shape<-1, 2>>;
 
 // Every entry of data[0, count) in [lo, hi).  (The message is built only on
 // failure: a std::string per entry costs ten times the scan.)
@@ -89,7 +91,8 @@ void bind_topology(nb::module_& m) {
           n = std::max(n, d[i] + 1);
         }
         require(!negative, "unique_edges: a vertex index is negative");
-        require(n < (index_t{1} << 32) - 1, "unique_edges: vertex indices must be < 2**32 - 1");
+        require(n < (index_t{1} << 32) - 1,
+                "unique_edges: vertex indices must be < 2**32 - 1");
         std::vector<index_t> edges;
         {
           nb::gil_scoped_release release;
@@ -103,17 +106,19 @@ void bind_topology(nb::module_& m) {
       "(k, 2) int64: every edge of tets once, lower index first, sorted.");
   m.def(
       "face_kinds",
-      [](const TetsIn& tets, const TetsIn& neighbors, const In<index_t, nb::ndim<1>>& regions,
-         const In<index_t, nb::ndim<1>>& sorted_keys, index_t n, int threads) {
+      [](const TetsIn& tets, const TetsIn& neighbors, const IndexIn& regions,
+         const IndexIn& sorted_keys, index_t n, int threads) {
         const auto rows = static_cast<index_t>(tets.shape(0));
         require(static_cast<index_t>(neighbors.shape(0)) == rows &&
                     static_cast<index_t>(regions.shape(0)) == rows,
                 "face_kinds: neighbors and regions need one row per tet");
         if (!all_within(neighbors.data(), 4 * neighbors.shape(0), -1, rows))
-          require(false, "face_kinds: neighbors must lie in -1.." + std::to_string(rows - 1));
+          require(false,
+                  "face_kinds: neighbors must lie in -1.." + std::to_string(rows - 1));
         const index_t* keys = sorted_keys.data();
         const auto n_keys = static_cast<index_t>(sorted_keys.shape(0));
-        require(std::is_sorted(keys, keys + n_keys), "face_kinds: sorted_keys must be sorted");
+        require(std::is_sorted(keys, keys + n_keys),
+                "face_kinds: sorted_keys must be sorted");
         require(n_keys == 0 || (n >= 0 && n < 2097151),
                 "face_kinds: exact face keys need fewer than 2097151 points");
         require_vertices_below("face_kinds", tets, n);
@@ -182,7 +187,8 @@ void bind_topology(nb::module_& m) {
         std::int64_t flat = 0;
         {
           nb::gil_scoped_release release;
-          flat = odt::volumes_and_flat(points_view(points), tets_view(tets), view, threads);
+          flat = odt::volumes_and_flat(points_view(points), tets_view(tets), view,
+                                       threads);
         }
         return nb::make_tuple(out, flat);
       },
@@ -190,7 +196,7 @@ void bind_topology(nb::module_& m) {
       "(signed volumes (m,), count of tets with volume <= 1e-12 longest edge^3).");
   m.def(
       "stable_order",
-      [](const In<index_t, nb::ndim<1>>& keys, index_t n) {
+      [](const IndexIn& keys, index_t n) {
         require(n >= 0 && all_within(keys.data(), keys.shape(0), 0, n),
                 "stable_order: keys must lie in 0..n-1");
         auto [out, view] = new_vec<index_t>(static_cast<index_t>(keys.shape(0)));
@@ -204,7 +210,7 @@ void bind_topology(nb::module_& m) {
       "np.argsort(keys, kind='stable') for keys in 0..n-1 (a counting sort).");
   m.def(
       "edge_lengths",
-      [](const PointsIn& points, const In<index_t, nb::shape<-1, 2>>& edges, int threads) {
+      [](const PointsIn& points, const EdgesIn& edges, int threads) {
         const auto k = static_cast<index_t>(edges.shape(0));
         require(all_within(edges.data(), 2 * edges.shape(0), 0,
                            static_cast<index_t>(points.shape(0))),
@@ -222,8 +228,8 @@ void bind_topology(nb::module_& m) {
       "(k,) float64: the length of every edge, as np.linalg.norm gives it.");
   m.def(
       "renumber_tets",
-      [](const TetsIn& tets, const In<index_t, nb::ndim<1>>& rows,
-         const In<index_t, nb::ndim<1>>& vertex_map, int threads) {
+      [](const TetsIn& tets, const IndexIn& rows,
+         const IndexIn& vertex_map, int threads) {
         const auto m_in = static_cast<index_t>(tets.shape(0));
         const auto n = static_cast<index_t>(vertex_map.shape(0));
         require(all_within(rows.data(), rows.shape(0), 0, m_in),

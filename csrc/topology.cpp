@@ -6,6 +6,8 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <thread>
+#include <vector>
 
 #include "parallel.hpp"
 
@@ -16,6 +18,17 @@ namespace {
 // Local face k omits vertex k (topology.TET_FACES; the order of its three
 // vertices does not matter here).
 constexpr int FACE[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
+
+// Runs body(0) .. body(blocks - 1) each on its own thread (the calling one
+// takes block 0): for the few heavy, fixed blocks of a counting sort, which
+// parallel_for's hand-out of 16-iteration blocks would run on one thread.
+template <typename F>
+void each_block(index_t blocks, F&& body) {
+  std::vector<std::thread> pool;
+  for (index_t w = 1; w < blocks; ++w) pool.emplace_back([&body, w] { body(w); });
+  if (blocks > 0) body(0);
+  for (auto& th : pool) th.join();
+}
 
 inline void sort3(index_t& a, index_t& b, index_t& c) {
   if (a > b) std::swap(a, b);
@@ -38,28 +51,25 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   const index_t chunk = (m + W - 1) / W;
   std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
   std::vector<int> repeated(static_cast<std::size_t>(W), 0);
-  parallel_for(
-      0, W, threads,
-      [&](index_t w) {
-        auto& count = slot[static_cast<std::size_t>(w)];
-        count.assign(un, 0);
-        int rep = 0;
-        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
-          const index_t* q = tets[t];
-          int lo = 0;
-          for (int k = 1; k < 4; ++k)
-            if (q[k] < q[lo]) lo = k;
-          index_t second = -1;
-          for (int k = 0; k < 4; ++k)
-            if (k != lo && (second < 0 || q[k] < second)) second = q[k];
-          rep |= q[0] == q[1] || q[0] == q[2] || q[0] == q[3] || q[1] == q[2] ||
-                 q[1] == q[3] || q[2] == q[3];
-          count[static_cast<std::size_t>(q[lo])] += 3;
-          count[static_cast<std::size_t>(second)] += 1;
-        }
-        repeated[static_cast<std::size_t>(w)] = rep;
-      },
-      1);
+  each_block(W, [&](index_t w) {
+    auto& count = slot[static_cast<std::size_t>(w)];
+    count.assign(un, 0);
+    int rep = 0;
+    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
+      const index_t* q = tets[t];
+      int lo = 0;
+      for (int k = 1; k < 4; ++k)
+        if (q[k] < q[lo]) lo = k;
+      index_t second = -1;
+      for (int k = 0; k < 4; ++k)
+        if (k != lo && (second < 0 || q[k] < second)) second = q[k];
+      rep |= q[0] == q[1] || q[0] == q[2] || q[0] == q[3] || q[1] == q[2] ||
+             q[1] == q[3] || q[2] == q[3];
+      count[static_cast<std::size_t>(q[lo])] += 3;
+      count[static_cast<std::size_t>(second)] += 1;
+    }
+    repeated[static_cast<std::size_t>(w)] = rep;
+  });
   std::vector<index_t> start(un + 1, 0);
   index_t widest = 0;
   for (std::size_t v = 0; v < un; ++v) {
@@ -77,22 +87,19 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   const auto uses = static_cast<std::size_t>(4 * m);
   std::unique_ptr<std::uint64_t[]> key(new std::uint64_t[uses]);
   std::unique_ptr<std::uint32_t[]> face(new std::uint32_t[uses]);
-  parallel_for(
-      0, W, threads,
-      [&](index_t w) {
-        auto& fill = slot[static_cast<std::size_t>(w)];
-        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
-          const index_t* q = tets[t];
-          for (int k = 0; k < 4; ++k) {
-            index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
-            sort3(a, b, c);
-            const auto at = static_cast<std::size_t>(fill[static_cast<std::size_t>(a)]++);
-            key[at] = static_cast<std::uint64_t>(b * n + c);
-            face[at] = static_cast<std::uint32_t>(4 * t + k);
-          }
-        }
-      },
-      1);
+  each_block(W, [&](index_t w) {
+    auto& fill = slot[static_cast<std::size_t>(w)];
+    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
+      const index_t* q = tets[t];
+      for (int k = 0; k < 4; ++k) {
+        index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+        sort3(a, b, c);
+        const auto at = static_cast<std::size_t>(fill[static_cast<std::size_t>(a)]++);
+        key[at] = static_cast<std::uint64_t>(b * n + c);
+        face[at] = static_cast<std::uint32_t>(4 * t + k);
+      }
+    }
+  });
   slot.clear();
   slot.shrink_to_fit();
   // Each bucket's equal faces met through a small open-addressing table, in
@@ -106,45 +113,42 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   const index_t vchunk = (n + V - 1) / V;
   std::atomic<int> shared{0};
   index_t* nb = neighbors.data;
-  parallel_for(
-      0, V, threads,
-      [&](index_t w) {
-        constexpr std::uint64_t empty = ~std::uint64_t{0};
-        const std::size_t most = std::size_t{1} << bits;
-        std::vector<std::uint64_t> table_key(most);
-        std::vector<std::size_t> table_last(most);  // its latest use
-        std::vector<std::uint8_t> table_count(most);
-        int found = 0;
-        for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
-          const auto lo = static_cast<std::size_t>(start[static_cast<std::size_t>(v)]);
-          const auto hi = static_cast<std::size_t>(start[static_cast<std::size_t>(v) + 1]);
-          int b = 4;
-          while ((std::size_t{1} << b) < 2 * (hi - lo)) ++b;
-          const std::uint64_t mask = (std::uint64_t{1} << b) - 1;
-          std::fill(table_key.begin(), table_key.begin() + (std::size_t{1} << b), empty);
-          for (std::size_t i = lo; i < hi; ++i) {
-            const std::uint64_t x = key[i];
-            const index_t f = face[i];
-            std::uint64_t h = (x * 0x9E3779B97F4A7C15ull) >> (64 - b);
-            while (table_key[h] != empty && table_key[h] != x) h = (h + 1) & mask;
-            if (table_key[h] != x) {
-              table_key[h] = x;
-              table_last[h] = i;
-              table_count[h] = 1;
-              nb[f] = -1;
-              continue;
-            }
-            const index_t prev = face[table_last[h]];
-            if (table_count[h] == 1) nb[prev] = f / 4;
-            nb[f] = prev / 4;
-            if (table_count[h] == 2) found = SHARED_FACE;
-            table_count[h] = 2;
-            table_last[h] = i;
-          }
+  each_block(V, [&](index_t w) {
+    constexpr std::uint64_t empty = ~std::uint64_t{0};
+    const std::size_t most = std::size_t{1} << bits;
+    std::vector<std::uint64_t> table_key(most);
+    std::vector<std::size_t> table_last(most);  // its latest use
+    std::vector<std::uint8_t> table_count(most);
+    int found = 0;
+    for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
+      const auto lo = static_cast<std::size_t>(start[static_cast<std::size_t>(v)]);
+      const auto hi = static_cast<std::size_t>(start[static_cast<std::size_t>(v) + 1]);
+      int b = 4;
+      while ((std::size_t{1} << b) < 2 * (hi - lo)) ++b;
+      const std::uint64_t mask = (std::uint64_t{1} << b) - 1;
+      std::fill(table_key.begin(), table_key.begin() + (std::size_t{1} << b), empty);
+      for (std::size_t i = lo; i < hi; ++i) {
+        const std::uint64_t x = key[i];
+        const index_t f = face[i];
+        std::uint64_t h = (x * 0x9E3779B97F4A7C15ull) >> (64 - b);
+        while (table_key[h] != empty && table_key[h] != x) h = (h + 1) & mask;
+        if (table_key[h] != x) {
+          table_key[h] = x;
+          table_last[h] = i;
+          table_count[h] = 1;
+          nb[f] = -1;
+          continue;
         }
-        if (found) shared.fetch_or(found, std::memory_order_relaxed);
-      },
-      1);
+        const index_t prev = face[table_last[h]];
+        if (table_count[h] == 1) nb[prev] = f / 4;
+        nb[f] = prev / 4;
+        if (table_count[h] == 2) found = SHARED_FACE;
+        table_count[h] = 2;
+        table_last[h] = i;
+      }
+    }
+    if (found) shared.fetch_or(found, std::memory_order_relaxed);
+  });
   key.reset();
   face.reset();
   // a tet with one neighbour across two faces shares their four vertices with
@@ -171,15 +175,12 @@ void vertex_stars(Tets tets, index_t n, Vec<index_t> indptr, Vec<index_t> indice
   const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
   const index_t chunk = (m + W - 1) / W;
   std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
-  parallel_for(
-      0, W, threads,
-      [&](index_t w) {
-        auto& count = slot[static_cast<std::size_t>(w)];
-        count.assign(un, 0);
-        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
-          for (int k = 0; k < 4; ++k) ++count[static_cast<std::size_t>(tets[t][k])];
-      },
-      1);
+  each_block(W, [&](index_t w) {
+    auto& count = slot[static_cast<std::size_t>(w)];
+    count.assign(un, 0);
+    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
+      for (int k = 0; k < 4; ++k) ++count[static_cast<std::size_t>(tets[t][k])];
+  });
   indptr[0] = 0;
   for (std::size_t v = 0; v < un; ++v) {
     index_t at = indptr[static_cast<index_t>(v)];
@@ -190,15 +191,12 @@ void vertex_stars(Tets tets, index_t n, Vec<index_t> indptr, Vec<index_t> indice
     }
     indptr[static_cast<index_t>(v) + 1] = at;
   }
-  parallel_for(
-      0, W, threads,
-      [&](index_t w) {
-        auto& fill = slot[static_cast<std::size_t>(w)];
-        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
-          for (int k = 0; k < 4; ++k)
-            indices[fill[static_cast<std::size_t>(tets[t][k])]++] = t;
-      },
-      1);
+  each_block(W, [&](index_t w) {
+    auto& fill = slot[static_cast<std::size_t>(w)];
+    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
+      for (int k = 0; k < 4; ++k)
+        indices[fill[static_cast<std::size_t>(tets[t][k])]++] = t;
+  });
 }
 
 std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
@@ -210,16 +208,13 @@ std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
   const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
   const index_t chunk = (m + W - 1) / W;
   std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
-  parallel_for(
-      0, W, threads,
-      [&](index_t w) {
-        auto& count = slot[static_cast<std::size_t>(w)];
-        count.assign(un, 0);
-        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
-          for (const auto& e : ENDS)
-            ++count[static_cast<std::size_t>(std::min(tets[t][e[0]], tets[t][e[1]]))];
-      },
-      1);
+  each_block(W, [&](index_t w) {
+    auto& count = slot[static_cast<std::size_t>(w)];
+    count.assign(un, 0);
+    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
+      for (const auto& e : ENDS)
+        ++count[static_cast<std::size_t>(std::min(tets[t][e[0]], tets[t][e[1]]))];
+  });
   std::vector<index_t> start(un + 1, 0);
   for (std::size_t v = 0; v < un; ++v) {
     index_t at = start[v];
@@ -231,51 +226,48 @@ std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
     start[v + 1] = at;
   }
   // 32-bit vertex numbers (n < 2^32): half the memory traffic of the buckets
-  std::unique_ptr<std::uint32_t[]> hi(new std::uint32_t[static_cast<std::size_t>(6 * m)]);
-  parallel_for(
-      0, W, threads,
-      [&](index_t w) {
-        auto& fill = slot[static_cast<std::size_t>(w)];
-        for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
-          for (const auto& e : ENDS) {
-            const index_t a = tets[t][e[0]], b = tets[t][e[1]];
-            hi[static_cast<std::size_t>(fill[static_cast<std::size_t>(std::min(a, b))]++)] =
-                static_cast<std::uint32_t>(std::max(a, b));
-          }
-        }
-      },
-      1);
+  const auto ends = static_cast<std::size_t>(6 * m);
+  std::unique_ptr<std::uint32_t[]> hi(new std::uint32_t[ends]);
+  each_block(W, [&](index_t w) {
+    auto& fill = slot[static_cast<std::size_t>(w)];
+    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
+      for (const auto& e : ENDS) {
+        const index_t a = tets[t][e[0]], b = tets[t][e[1]];
+        hi[static_cast<std::size_t>(fill[static_cast<std::size_t>(std::min(a, b))]++)] =
+            static_cast<std::uint32_t>(std::max(a, b));
+      }
+    }
+  });
   slot.clear();
   // each bucket deduplicated (a stamp per vertex, one array per block of
   // buckets) and sorted in place; unique[v] = how many it keeps
   std::vector<index_t> unique(un + 1, 0);
   const index_t V = std::max<index_t>(1, std::min<index_t>(threads, n / 4096));
   const index_t vchunk = (n + V - 1) / V;
-  parallel_for(
-      0, V, threads,
-      [&](index_t w) {
-        std::vector<std::uint32_t> stamp(un, ~std::uint32_t{0});
-        for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
-          std::uint32_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
-          const index_t len = start[static_cast<std::size_t>(v) + 1] - start[static_cast<std::size_t>(v)];
-          index_t kept = 0;
-          for (index_t i = 0; i < len; ++i) {
-            std::uint32_t& seen = stamp[lo[i]];
-            if (seen == static_cast<std::uint32_t>(v)) continue;
-            seen = static_cast<std::uint32_t>(v);
-            lo[kept++] = lo[i];
-          }
-          std::sort(lo, lo + kept);
-          unique[static_cast<std::size_t>(v) + 1] = kept;
-        }
-      },
-      1);
+  each_block(V, [&](index_t w) {
+    std::vector<std::uint32_t> stamp(un, ~std::uint32_t{0});
+    for (index_t v = w * vchunk; v < std::min(n, (w + 1) * vchunk); ++v) {
+      std::uint32_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
+      const auto at = static_cast<std::size_t>(v);
+      const index_t len = start[at + 1] - start[at];
+      index_t kept = 0;
+      for (index_t i = 0; i < len; ++i) {
+        std::uint32_t& seen = stamp[lo[i]];
+        if (seen == static_cast<std::uint32_t>(v)) continue;
+        seen = static_cast<std::uint32_t>(v);
+        lo[kept++] = lo[i];
+      }
+      std::sort(lo, lo + kept);
+      unique[static_cast<std::size_t>(v) + 1] = kept;
+    }
+  });
   for (std::size_t v = 0; v < un; ++v) unique[v + 1] += unique[v];
   std::vector<index_t> out(static_cast<std::size_t>(2 * unique[un]));
   parallel_for(0, n, threads, [&](index_t v) {
     const std::uint32_t* lo = hi.get() + start[static_cast<std::size_t>(v)];
     index_t* dst = out.data() + 2 * unique[static_cast<std::size_t>(v)];
-    const index_t kept = unique[static_cast<std::size_t>(v) + 1] - unique[static_cast<std::size_t>(v)];
+    const auto at = static_cast<std::size_t>(v);
+    const index_t kept = unique[at + 1] - unique[at];
     for (index_t i = 0; i < kept; ++i) {
       dst[2 * i] = v;
       dst[2 * i + 1] = lo[i];
@@ -313,7 +305,9 @@ void face_kinds(Tets tets, Tets neighbors, Vec<const index_t> regions,
       else if (!one_region && regions[t] != regions[across])
         kind = FACE_INTERFACE;
       index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
-      const auto listed = [&](index_t x) { return on_listed[static_cast<std::size_t>(x)]; };
+      const auto listed = [&](index_t x) {
+        return on_listed[static_cast<std::size_t>(x)];
+      };
       if (listed(a) && listed(b) && listed(c)) {
         sort3(a, b, c);
         if (std::binary_search(keys_lo, keys_hi, (a * base + b) * base + c))
@@ -359,7 +353,8 @@ void stable_order(Vec<const index_t> keys, index_t n, Vec<index_t> out) {
   std::vector<index_t> start(static_cast<std::size_t>(n) + 1, 0);
   for (index_t i = 0; i < keys.n; ++i) ++start[static_cast<std::size_t>(keys[i]) + 1];
   for (index_t v = 0; v < n; ++v) start[v + 1] += start[v];
-  for (index_t i = 0; i < keys.n; ++i) out[start[static_cast<std::size_t>(keys[i])]++] = i;
+  for (index_t i = 0; i < keys.n; ++i)
+    out[start[static_cast<std::size_t>(keys[i])]++] = i;
 }
 
 void renumber_tets(Tets tets, Vec<const index_t> rows, Vec<const index_t> vertex_map,
