@@ -3,7 +3,10 @@
 A :class:`TetMesh` is validated and normalised once, by :meth:`TetMesh.from_arrays`,
 then frozen: the engine returns new meshes (``with_*``) instead of mutating.  Derived
 topology (neighbours, vertex stars, constrained faces, free vertices) is computed on
-first use and cached on the instance.
+first use and cached on the instance, by the compiled kernels of
+``csrc/topology.cpp``.  ``from_arrays`` keeps the face kinds its check yields (what
+each local face is: boundary, interface, listed), from which every face mask
+derives; the neighbours, 8 times their size, are matched again when asked for.
 """
 
 from __future__ import annotations

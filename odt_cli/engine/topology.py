@@ -3,7 +3,10 @@
 Every function here takes integer arrays and returns new ones; nothing knows about
 coordinates except the re-orientation helpers.  Conventions follow scipy's
 ``Delaunay``: local face ``k`` of a tet omits its local vertex ``k`` and
-``neighbors[t, k]`` is the tet across that face (``-1`` on the boundary).
+``neighbors[t, k]`` is the tet across that face (``-1`` on the boundary).  The
+passes over every face, edge or star are compiled (``csrc/topology.cpp``: counting
+sorts, threaded, the same result for any thread count); the numpy versions they
+replaced are the reference of ``tests/test_core_topology.py``.
 """
 
 from __future__ import annotations
