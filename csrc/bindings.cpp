@@ -228,15 +228,18 @@ OptimizeInputs optimize_inputs(const char* name, PointsInOut& points,
               static_cast<index_t>(cap.shape(0)) == n,
           at + "slide mode, direction, anchor and cap need one entry per point");
   const index_t* tv = tets.data();
-  for (index_t i = 0; i < 4 * m; ++i)
-    require(tv[i] >= 0 && tv[i] < n, at + "tets index a point out of range");
+  bool ok1 = true;
+  for (index_t i = 0; i < 4 * m; ++i) ok1 &= tv[i] >= 0 && tv[i] < n;
+  require(ok1, at + "tets index a point out of range");
   const index_t* ip = indptr.data();
   require(ip[0] == 0 && ip[n] == 4 * m, at + "indptr must run from 0 to 4 n_tets");
-  for (index_t v = 0; v < n; ++v)
-    require(ip[v] <= ip[v + 1], at + "indptr must not decrease");
+  bool ok2 = true;
+  for (index_t v = 0; v < n; ++v) ok2 &= ip[v] <= ip[v + 1];
+  require(ok2, at + "indptr must not decrease");
   const index_t* iv = indices.data();
-  for (index_t j = 0; j < 4 * m; ++j)
-    require(iv[j] >= 0 && iv[j] < m, at + "indices name a tet out of range");
+  bool ok3 = true;
+  for (index_t j = 0; j < 4 * m; ++j) ok3 &= iv[j] >= 0 && iv[j] < m;
+  require(ok3, at + "indices name a tet out of range");
   return {points_view(points), tets_view(tets),
           {vec_view(indptr), vec_view(indices)},
           {vec_view(mode), points_view(direction), points_view(anchor), vec_view(cap)}};
@@ -244,9 +247,9 @@ OptimizeInputs optimize_inputs(const char* name, PointsInOut& points,
 
 void require_vertices(const char* name, const IndexIn& vertices, index_t n) {
   const index_t* vs = vertices.data();
-  for (std::size_t i = 0; i < vertices.shape(0); ++i)
-    require(vs[i] >= 0 && vs[i] < n,
-            std::string(name) + ": a vertex index is out of range");
+  bool ok = true;
+  for (std::size_t i = 0; i < vertices.shape(0); ++i) ok &= vs[i] >= 0 && vs[i] < n;
+  require(ok, std::string(name) + ": a vertex index is out of range");
 }
 
 odt::Classes classes_view(const char* name, const IndexIn& class_ptr,
@@ -257,8 +260,9 @@ odt::Classes classes_view(const char* name, const IndexIn& class_ptr,
   const index_t p = static_cast<index_t>(class_idx.shape(0));
   require(k >= 1 && cp[0] == 0 && cp[k - 1] == p,
           std::string(name) + ": class_ptr must run from 0 to len(class_idx)");
-  for (index_t c = 0; c + 1 < k; ++c)
-    require(cp[c] <= cp[c + 1], std::string(name) + ": class_ptr must not decrease");
+  bool ok = true;
+  for (index_t c = 0; c + 1 < k; ++c) ok &= cp[c] <= cp[c + 1];
+  require(ok, std::string(name) + ": class_ptr must not decrease");
   return {vec_view(class_ptr), vec_view(class_idx)};
 }
 

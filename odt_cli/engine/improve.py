@@ -427,7 +427,7 @@ def _improve(
         state.size_gain = np.ones(len(state.sizes))
     n_locked = int(mesh.locked_faces.sum())
     n_flat = _flat_count(mesh.points, mesh.tets)[1]
-    last_good = initial = snapshot(state)
+    last_good = snapshot(state)
     # the input's worst radius ratio, less a hair: the compiled and the numpy
     # measures differ in the last bits, and an unchanged locked sliver must count
     # as "not worse"
@@ -523,8 +523,7 @@ def _improve(
             final = order.mesh(mesh, state)
             stop_reason += f"; {worse} fell below the input's, returned the best cycle"
             if _worse_figure(final, before, in_min, state.angles):
-                restore(state, initial)
-                final = order.mesh(mesh, state)
+                final = mesh
                 stop_reason += "; that too, returned the input's"
         else:
             # the paper's method alone is reported as it is: ODT + Delaunay is
