@@ -6,7 +6,8 @@
 With no MESH it takes ``benchmarks/meshes/cube.msh`` (~57k tets), ``cube_200k.msh``,
 ``cube_445k.msh`` and ``cube_1m.msh`` (make them with
 ``python benchmarks/make_meshes.py --sizes medium,large``).  Every run is a whole
-process (start-up, read, optimise, write) timed from spawn to exit, with its peak
+process (start-up, read, optimise, write) of odt as installed (its Python sources
+byte-compiled first, as ``pip install .`` does) timed from spawn to exit, with its peak
 resident memory from ``wait4``; runs alternate between tools and repeat, and the
 table shows the best time of each tool, the ratios of odt's time to each peer's
 (measured in the same run of this script), time per tet per cycle and memory per
@@ -57,7 +58,23 @@ def main(argv: list[str] | None = None) -> int:
             spinner.wait()
 
 
+def _byte_compile() -> None:
+    """Compile odt's Python sources to bytecode, as ``pip install .`` does.
+
+    A source checkout run with ``PYTHONDONTWRITEBYTECODE`` set (as on the shared
+    machines) would otherwise compile every module on every start: about 0.1 s
+    of each odt process that an installed odt does not pay.
+    """
+    import compileall
+    import importlib.util
+
+    spec = importlib.util.find_spec("odt_cli")
+    if spec is not None and spec.origin is not None:
+        compileall.compile_dir(str(Path(spec.origin).parent), quiet=1)
+
+
 def _run(ns: argparse.Namespace) -> int:
+    _byte_compile()
     meshes = ns.meshes or [
         HERE / "meshes" / n for n in DEFAULT if (HERE / "meshes" / n).exists()
     ]
