@@ -47,14 +47,22 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
               int threads) {
   const index_t n = tets.n;
   cap = std::max(cap, n);
-  m.slots.assign(cap, Slot{{0, 0, 0, 0}, {-1, -1, -1, -1}});
-  m.lk.assign(4 * cap, false);
-  m.parent.assign(cap, -1);
-  m.alive.assign(cap, false);
-  m.free.assign(cap, 0);
+  // every slot is written below, on all threads (the free list is read only
+  // below n_free: it needs no values)
+  m.slots.allocate(cap);
+  m.lk.allocate(4 * cap);
+  m.parent.allocate(cap);
+  m.alive.allocate(cap);
+  m.free.allocate(cap);
   m.cap = cap;
   m.n_used = n;
   m.n_free = 0;
+  parallel_for(n, cap, threads, [&](index_t i) {
+    m.slots[i] = Slot{{0, 0, 0, 0}, {-1, -1, -1, -1}};
+    for (int k = 0; k < 4; ++k) m.lock(i)[k] = false;
+    m.parent[i] = -1;
+    m.alive[i] = false;
+  });
   parallel_for(0, n, threads, [&](index_t i) {
     for (int k = 0; k < 4; ++k) {
       m.tet(i)[k] = tets[i][k];
@@ -236,7 +244,13 @@ struct QualityState {
   Store<bool> cand;   // a candidate of this pass
   Store<bool> start;  // visited in this pass
   Store<bool> nxt;    // created by this pass: a candidate of the next
-  Store<double> qual;
+  Store<double> qual;  // NaN: not measured yet (only what a visit reads is)
+  // the quality of slot t, measured on first use
+  double at(Points points, const FlipMesh& m, int metric, index_t t) const {
+    double& q = qual[t];
+    if (q != q) q = quality_row(points, metric, m.tet(t));
+    return q;
+  }
   void grow(index_t cap, index_t new_cap) {
     cand.grow(cap, new_cap, false);
     start.grow(cap, new_cap, false);
@@ -285,8 +299,8 @@ void quality_pass(Points points, FlipMesh& m, QualityState& st,
         if (o < 0 || m.lock(t)[k] || (st.start[o] && o < t && m.alive[o])) continue;
         const index_t e = opposite_apex(m, t, k, o);
         if (e < 0) continue;
-        const double q_t = st.qual[t];
-        const double q_o = st.qual[o];
+        const double q_t = st.at(points, m, metric, t);
+        const double q_o = st.at(points, m, metric, o);
         s_old = q_t + q_o;
         // "min": every new tet > lim; "sum": every one >= lo and
         // (s_new - 3 mu) - (s_old - 2 mu) > min_gain, i.e. s_new > need
@@ -320,8 +334,10 @@ void quality_pass(Points points, FlipMesh& m, QualityState& st,
           const index_t ra = w.su[s];
           const index_t rb = w.sw[s];
           if ((ra < t && st.start[ra]) || (rb < t && st.start[rb])) tried = true;
-          q_old = std::min(q_old, std::min(st.qual[ra], st.qual[rb]));
-          s_old += st.qual[ra] + st.qual[rb];
+          const double qa = st.at(points, m, metric, ra);
+          const double qb = st.at(points, m, metric, rb);
+          q_old = std::min(q_old, std::min(qa, qb));
+          s_old += qa + qb;
         }
         if (tried) continue;
         n_new = n + 2;
@@ -356,12 +372,13 @@ void quality_pass(Points points, FlipMesh& m, QualityState& st,
         if (0 <= o && o < t && st.start[o]) continue;
         const int n = edge_ring(m, t, i, j, w.f.ring_t, w.f.ring_p, st.start.data(), t);
         if (n == 0) continue;
-        double q_old = st.qual[t];
-        s_old = st.qual[t];
+        double q_old = st.at(points, m, metric, t);
+        s_old = q_old;
         for (int s = 1; s < n; ++s) {
           const index_t r = w.f.ring_t[s];
-          q_old = std::min(q_old, st.qual[r]);
-          s_old += st.qual[r];
+          const double qr = st.at(points, m, metric, r);
+          q_old = std::min(q_old, qr);
+          s_old += qr;
         }
         const index_t u = m.tet(t)[i];
         const index_t v = m.tet(t)[j];
@@ -418,21 +435,27 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
   for (int s = 0; s < N_KINDS; ++s) counts[s] = 0;
   const index_t m0 = m.n_used;
   QualityState st;
-  st.cand.assign(m.cap, false);
-  for (index_t t = 0; t < m0; ++t) st.cand[t] = cand[t];
-  st.start.assign(m.cap, false);
-  st.nxt.assign(m.cap, false);
-  st.qual.assign(m.cap, 0.0);
-  // the starting qualities, on all threads
-  parallel_for(0, m0, threads, [&](index_t t) {
-    st.qual[t] = quality_row(points, opt.metric, m.tet(t));
+  st.cand.allocate(m.cap);
+  st.start.allocate(m.cap);
+  st.nxt.allocate(m.cap);
+  st.qual.allocate(m.cap);
+  // the starting qualities and flags, on all threads: every tet's for the
+  // mean ("sum"), else only the candidates' (a visit measures what it reads:
+  // on a few hundred candidates that is a few thousand tets, not all)
+  const bool by_sum = opt.objective == 1;
+  const double unknown = std::numeric_limits<double>::quiet_NaN();
+  parallel_for(0, m.cap, threads, [&](index_t t) {
+    st.cand[t] = t < m0 && cand[t];
+    st.start[t] = false;
+    st.nxt[t] = false;
+    st.qual[t] = t < m0 && (by_sum || cand[t]) ? quality_row(points, opt.metric, m.tet(t))
+                                               : unknown;
   });
   double floor = opt.floor;
-  if (floor != floor) {  // NaN: the input's minimum
+  if (floor != floor && by_sum) {  // NaN: the input's minimum (only "sum" uses it)
     floor = m0 > 0 ? INF : 0.0;
     for (index_t t = 0; t < m0; ++t) floor = std::min(floor, st.qual[t]);
   }
-  const bool by_sum = opt.objective == 1;
   VisitScratch w;
   index_t n_flips = 0;
   for (index_t pass = 0; pass < opt.max_passes; ++pass) {
@@ -441,9 +464,10 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
     double total = 0.0;
     index_t count = 0;
     for (index_t s = 0; s < m.n_used; ++s) {
-      st.start[s] = st.cand[s] && m.alive[s] && !(st.qual[s] >= opt.skip_above);
+      st.start[s] = st.cand[s] && m.alive[s] &&
+                    !(st.at(points, m, opt.metric, s) >= opt.skip_above);
       if (m.alive[s]) {
-        total += st.qual[s];
+        if (by_sum) total += st.qual[s];
         count += 1;
       }
     }

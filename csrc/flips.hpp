@@ -22,9 +22,12 @@ template <typename T>
 class Store {
  public:
   void assign(index_t n, T fill) {
-    p_.reset(new T[static_cast<std::size_t>(n > 0 ? n : 1)]);
+    allocate(n);
     for (index_t i = 0; i < n; ++i) p_[i] = fill;
   }
+  // n elements left uninitialised: the caller fills them (on all threads,
+  // which also spreads the first-touch page faults)
+  void allocate(index_t n) { p_.reset(new T[static_cast<std::size_t>(n > 0 ? n : 1)]); }
   // n >= `keep`: the first `keep` elements are kept, the rest set to `fill`
   void grow(index_t keep, index_t n, T fill) {
     std::unique_ptr<T[]> q(new T[static_cast<std::size_t>(n > 0 ? n : 1)]);
