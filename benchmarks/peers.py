@@ -24,7 +24,8 @@ Command line (from the repository root)::
     python benchmarks/peers.py compare IN.msh [IN.msh ...] [--json FILE]
 
 ``compare`` runs every peer in its own subprocess, measures whole-process wall
-time and peak resident memory (``os.wait4`` resource usage of that child), and
+time and peak resident memory (``os.wait4`` resource usage of that child, started
+by a small launcher process so that this script's own memory does not count), and
 evaluates the outputs with the quality measures defined here: radius ratio
 ``rho = 3 r_in / R_circ``, dihedral angles, inverted elements and whether the
 boundary (and material interface) triangulation is unchanged.
@@ -37,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -922,6 +922,34 @@ class ProcessStats:
     cpu_seconds: float = 0.0
 
 
+# A small process that starts the measured one and reports its wall time, peak
+# memory and CPU time.  Linux carries a process's memory high-water mark across
+# exec, so a child forked from this script would report this script's own
+# resident memory (the meshes it read) as its peak if that is larger; forked
+# from this launcher it starts from a few MB.
+_LAUNCHER = """
+import os, subprocess, sys, time
+start = time.perf_counter()
+proc = subprocess.Popen(sys.argv[2:])
+_, status, usage = os.wait4(proc.pid, 0)
+wall = time.perf_counter() - start
+with open(sys.argv[1], "w") as out:
+    out.write(f"{wall} {usage.ru_maxrss} {usage.ru_utime + usage.ru_stime}")
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
+def _measured(cmd: list[str], **popen: Any) -> tuple[int, float, float, float]:
+    """Run ``cmd`` through the launcher: (exit code, wall s, peak RSS MB, CPU s)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        figures = Path(tmp) / "figures"
+        code = subprocess.call(
+            [sys.executable, "-S", "-c", _LAUNCHER, str(figures), *cmd], **popen
+        )
+        wall, rss_kb, cpu = figures.read_text().split()
+    return code, float(wall), float(rss_kb) / 1024.0, float(cpu)
+
+
 def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
     """Run ``peers.py PEER IN OUT`` in a fresh Python process and measure it.
 
@@ -949,20 +977,14 @@ def run_peer_process(peer: str, in_path: Path, out_path: Path) -> ProcessStats:
     if variant == "noinsert":
         cmd.append("--noinsert")
     with tempfile.TemporaryFile(mode="w+") as log:
-        start = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-        # wait4 gives the resource usage of exactly this child.
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - start
-        proc.returncode = os.waitstatus_to_exitcode(status)
+        code, wall, rss, cpu = _measured(cmd, stdout=log, stderr=subprocess.STDOUT)
         log.seek(0)
         text = log.read()
     run = None
     for line in text.splitlines():
         if line.startswith(RESULT_PREFIX):
             run = json.loads(line[len(RESULT_PREFIX) :])
-    cpu = usage.ru_utime + usage.ru_stime
-    return ProcessStats(wall, usage.ru_maxrss / 1024.0, proc.returncode, run, text, cpu)
+    return ProcessStats(wall, rss, code, run, text, cpu)
 
 
 def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str, Any]:
@@ -987,23 +1009,18 @@ def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str,
             *args,
         ]
         with tempfile.TemporaryFile(mode="w+") as log:
-            start = time.perf_counter()
-            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
-            # wait4 gives the resource usage of exactly this child
-            _, status, usage = os.wait4(proc.pid, 0)
-            wall = time.perf_counter() - start
-            # reaped by wait4: tell Popen, or it warns "still running"
-            proc.returncode = os.waitstatus_to_exitcode(status)
+            code, wall, rss, cpu = _measured(
+                cmd, stdout=subprocess.DEVNULL, stderr=log
+            )
             log.seek(0)
             err = log.read()
-        code = proc.returncode
         if code != 0:
             return {"error": f"exit {code}: {err.strip()[-200:]}"}
         data = json.loads(report.read_text())
     return {
         "wall_seconds": wall,
-        "peak_rss_mb": usage.ru_maxrss / 1024.0,
-        "cpu_seconds": usage.ru_utime + usage.ru_stime,
+        "peak_rss_mb": rss,
+        "cpu_seconds": cpu,
         "report": data,
     }
 
