@@ -95,9 +95,7 @@ class Display:
         console: Any = None,
         batch: bool = False,
     ) -> None:
-        from .console import console as make_console
-
-        self.con = console if console is not None else make_console()
+        self._con = console
         self.verbosity = verbosity
         self.live = verbosity > QUIET and bool(self.con.is_terminal)
         self.cycles = cycles
@@ -106,6 +104,16 @@ class Display:
         self.progress: Any = None
         self.overall: Any = None
         self.done = 0
+
+    @property
+    def con(self) -> Any:
+        """The rich console, made on first use (-q never needs one: rich's
+        import is a fifth of odt's start-up)."""
+        if self._con is None:
+            from .console import console as make_console
+
+            self._con = make_console()
+        return self._con
 
     # --------------------------------------------------------------- set-up
     def __enter__(self) -> Display:
