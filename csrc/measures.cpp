@@ -66,7 +66,8 @@ void tet_measures(Points points, Tets tets, double* out, int threads) {
   parallel_for(0, tets.n, threads, [&](index_t t) {
     const index_t* c = tets[t];
     const double* p[4] = {points[c[0]], points[c[1]], points[c[2]], points[c[3]]};
-    const double vol6 = corner_volume6(p[0], p[1], p[2], p[3]);
+    double vol6;
+    const double rho = radius_ratio_and_volume(p[0], p[1], p[2], p[3], vol6);
     double nrm[4][3];
     face_normals(p, nrm);
     // interior dihedral angle = pi - angle between the outward normals, by atan2
@@ -95,7 +96,7 @@ void tet_measures(Points points, Tets tets, double* out, int threads) {
     }
     double* row = out + MEASURE_COLUMNS * t;
     row[0] = vol6;
-    row[1] = std::max(corner_radius_ratio(p[0], p[1], p[2], p[3]), 0.0);
+    row[1] = std::max(rho, 0.0);
     row[2] = lo;
     row[3] = hi;
     row[4] = std::fabs(corner_mean_ratio(p[0], p[1], p[2], p[3]));

@@ -179,8 +179,9 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
         const double* pa = points[link[3 * j]];
         const double* pb = points[link[3 * j + 1]];
         const double* pc = points[link[3 * j + 2]];
-        double q = corner_radius_ratio(xt, pa, pb, pc);
-        if (corner_volume6(xt, pa, pb, pc) <= 0.0) q = -1.0;
+        double d;
+        double q = radius_ratio_and_volume(xt, pa, pb, pc, d);
+        if (d <= 0.0) q = -1.0;
         new_total += q;
         new_worst = std::min(new_worst, q);
       }

@@ -26,15 +26,18 @@ inline double corner_volume6(const double* p0, const double* p1, const double* p
 }
 
 // rho = 3 D^2 / (S |N|) as in quality.radius_ratios; 0 if flat; at most 1.
-inline double corner_radius_ratio(const double* p0, const double* p1, const double* p2,
-                                  const double* p3) {
+// d gets D, six times the signed volume: corner_volume6's value bit for bit
+// (the same products, one of them negated exactly), so a caller that needs
+// the orientation too computes no second volume.
+inline double radius_ratio_and_volume(const double* p0, const double* p1,
+                                      const double* p2, const double* p3, double& d) {
   const double ax = p1[0] - p0[0], ay = p1[1] - p0[1], az = p1[2] - p0[2];
   const double bx = p2[0] - p0[0], by = p2[1] - p0[1], bz = p2[2] - p0[2];
   const double cx = p3[0] - p0[0], cy = p3[1] - p0[1], cz = p3[2] - p0[2];
   const double bcx = by * cz - bz * cy, bcy = bz * cx - bx * cz, bcz = bx * cy - by * cx;
   const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
   const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
-  const double d = ax * bcx + ay * bcy + az * bcz;
+  d = ax * bcx + ay * bcy + az * bcz;
   const double la = ax * ax + ay * ay + az * az;
   const double lb = bx * bx + by * by + bz * bz;
   const double lc = cx * cx + cy * cy + cz * cz;
@@ -53,6 +56,12 @@ inline double corner_radius_ratio(const double* p0, const double* p1, const doub
   if (denom <= 0.0) return 0.0;
   const double rho = 3.0 * d * d / denom;
   return std::min(rho, 1.0);
+}
+
+inline double corner_radius_ratio(const double* p0, const double* p1, const double* p2,
+                                  const double* p3) {
+  double d;
+  return radius_ratio_and_volume(p0, p1, p2, p3, d);
 }
 
 // The normals of the four faces, of length twice the face's area: face k omits
@@ -139,8 +148,9 @@ inline double corner_mean_ratio(const double* p0, const double* p1, const double
 
 inline double signed_rho(const double* p0, const double* p1, const double* p2,
                          const double* p3) {
-  const double q = corner_radius_ratio(p0, p1, p2, p3);
-  return corner_volume6(p0, p1, p2, p3) > 0 ? q : -q;
+  double d;
+  const double q = radius_ratio_and_volume(p0, p1, p2, p3, d);
+  return d > 0 ? q : -q;
 }
 
 // Quality by metric id, negative when inverted.
