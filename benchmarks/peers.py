@@ -1009,9 +1009,7 @@ def run_odt_process(args: list[str], in_path: Path, out_path: Path) -> dict[str,
             *args,
         ]
         with tempfile.TemporaryFile(mode="w+") as log:
-            code, wall, rss, cpu = _measured(
-                cmd, stdout=subprocess.DEVNULL, stderr=log
-            )
+            code, wall, rss, cpu = _measured(cmd, stdout=subprocess.DEVNULL, stderr=log)
             log.seek(0)
             err = log.read()
         if code != 0:
