@@ -166,6 +166,12 @@ def test_cli_free_angles_releases_them(stretched: TetMesh, tmp_path) -> None:
     # the JSON says why the run took longer, and --free-angles has no such note
     assert "--free-angles" in reports["--keep-angles"]["notes"]["angles"]
     assert reports["--free-angles"]["notes"] == {}
+    # the progress lines (not a terminal) say why the cycles start again, and the
+    # closing lines name the option
+    res = runner.invoke(main, ["improve", str(src), str(tmp_path / "v.vtu")])
+    assert res.exit_code == 0, res.output
+    assert "running again with it kept" in res.stderr
+    assert "--free-angles releases them" in res.stderr
 
 
 @pytest.mark.parametrize(
