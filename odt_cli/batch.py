@@ -283,7 +283,7 @@ class Reports:
 
 def require_plotting(path: Path) -> None:
     """Refuse ``--plot`` before any work: matplotlib missing, or an unknown suffix."""
-    from .report import plot_format
+    from .plot import plot_format
 
     plot_format(path)
 
@@ -291,7 +291,7 @@ def require_plotting(path: Path) -> None:
 def write_plot(path: Path, outcomes: Sequence[Outcome], title: str) -> None:
     """Draw the histograms (pooled over a batch) and, for one mesh, its cuts."""
     from .paths import write_bytes_atomic
-    from .report import add_histograms, plot_format, quality_plot
+    from .plot import add_histograms, plot_format, quality_plot
 
     drawn = [o.hist for o in outcomes if o.ok and o.hist is not None]
     before = after = None

@@ -316,7 +316,8 @@ def surface_note(surface: dict[str, Any]) -> str:
 def _stats_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.quality import summarize
     from .io import read_mesh
-    from .report import plot_data, stats_line
+    from .plot import plot_data
+    from .report import stats_line
 
     track = Tracker(sink)
     track.stage("read")
@@ -344,7 +345,8 @@ def _improve_file(task: Task, sink: Sink | None) -> Outcome:
     from .errors import UsageError
     from .io import check_output, write_mesh
     from .paths import same_file
-    from .report import improve_dict, plot_data
+    from .plot import plot_data
+    from .report import improve_dict
 
     assert task.dst is not None
     # refuse a bad output before any work, so nothing is read, run or written
@@ -402,7 +404,8 @@ def _generate_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.quality import summarize
     from .errors import UsageError
     from .io import SURFACE_FORMATS, check_output, write_mesh
-    from .report import generate_dict, plot_data
+    from .plot import plot_data
+    from .report import generate_dict
 
     assert task.dst is not None
     check_output(task.dst)

@@ -9,7 +9,7 @@ import pytest
 
 from odt_cli.engine.cut import mid_plane_cut, quality_cut
 from odt_cli.errors import OdtError
-from odt_cli.report import plot_format, quality_histograms, quality_plot
+from odt_cli.plot import plot_format, quality_histograms, quality_plot
 
 from .conftest import oriented, random_cube
 from .independent import radius_ratio_by_solve
