@@ -264,7 +264,10 @@ def improve(
     )
     if not (opts.quality_phase and opts.keep_angles):
         return result
-    widened = widened_angles(result.before, result.after)
+    after = result.after
+    widened = widened_angles(
+        result.before, after.dihedral_min_deg, after.dihedral_max_deg
+    )
     if not widened:
         return result
     # the free run widened the input's dihedral range: run again with every move

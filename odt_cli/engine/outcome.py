@@ -178,28 +178,30 @@ def worse_figure(
     """Which figure of the report ``final`` makes worse than the input's ("" if
     none): the worst radius ratio (below ``in_min``), and with ``angles`` the
     smallest and largest dihedral angle, measured as the report measures them."""
-    meas = tet_measure_columns(final.points, final.tets)
-    if len(meas) == 0:
+    if len(final.tets) == 0:
         return ""
+    if angles is None:
+        # the radius ratio alone: one pass of the cheap measure
+        rho = tet_qualities(final.points, final.tets, METRIC_IDS["radius_ratio"])
+        return "the worst radius ratio" if float(rho.min()) < in_min else ""
+    meas = tet_measure_columns(final.points, final.tets)
     rho = np.where(meas[:, 0] > 0, meas[:, 1], -meas[:, 1])  # signed, as tet_qualities
     if float(rho.min()) < in_min:
         return "the worst radius ratio"
-    if angles is not None:
-        if float(np.degrees(meas[:, 2].min())) < before.dihedral_min_deg:
-            return "the smallest dihedral angle"
-        if float(np.degrees(meas[:, 3].max())) > before.dihedral_max_deg:
-            return "the largest dihedral angle"
-    return ""
+    smallest = float(np.degrees(meas[:, 2].min()))
+    largest = float(np.degrees(meas[:, 3].max()))
+    return widened_angles(before, smallest, largest)
 
 
 def angle_range(summary: QualitySummary) -> str:
     return f"{summary.dihedral_min_deg:.1f}-{summary.dihedral_max_deg:.1f} degrees"
 
 
-def widened_angles(before: QualitySummary, after: QualitySummary) -> str:
-    """Which of the report's dihedral figures ``after`` makes worse ("" if none)."""
-    if after.dihedral_min_deg < before.dihedral_min_deg:
+def widened_angles(before: QualitySummary, smallest: float, largest: float) -> str:
+    """Which dihedral figure of the report (``smallest`` and ``largest`` angle, in
+    degrees) is worse than ``before``'s ("" if neither)."""
+    if smallest < before.dihedral_min_deg:
         return "the smallest dihedral angle"
-    if after.dihedral_max_deg > before.dihedral_max_deg:
+    if largest > before.dihedral_max_deg:
         return "the largest dihedral angle"
     return ""
