@@ -12,7 +12,7 @@ worst tet nor the smallest dihedral angle, a last dihedral repair and the
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -57,6 +57,37 @@ POLISH_FLIP_SKIP = 0.002
 POLISH_FLIP_START_BELOW = 0.8
 
 
+def quality_flips(state: State, **options: Any) -> int:
+    """:func:`flip_to_quality` on the state's mesh, with its locks, neighbours and
+    angle window (``options``: the driver's other settings); the flips made."""
+    return state.flipped(
+        flip_to_quality(
+            state.points,
+            state.tets,
+            state.locked,
+            neighbors=state.neighbors,
+            angles=state.angles,
+            **options,
+        )
+    )
+
+
+def move_vertices(state: State, vertex_idx: IndexArray, **options: Any) -> int:
+    """:func:`optimize_vertices` of ``vertex_idx`` on the state, with its slide
+    constraints and angle window (``options``: the metric, the guard); the
+    vertices moved."""
+    res = optimize_vertices(
+        state.points,
+        state.tets,
+        vertex_idx,
+        slide=state.slide,
+        angles=state.angles,
+        **options,
+    )
+    state.points = res.points
+    return res.moved
+
+
 def worst(state: State) -> float:
     return float(state.qualities("radius_ratio").min())
 
@@ -86,44 +117,19 @@ def repair(
     if candidates is None or candidates.any():
         # start only from tets below SKIP_ABOVE: every flip that can raise a low
         # minimum is still tried, and the pass is several times faster
-        flips += state.flipped(
-            flip_to_quality(
-                state.points,
-                state.tets,
-                state.locked,
-                neighbors=state.neighbors,
-                angles=state.angles,
-                metric=flip_metric,
-                candidate_mask=candidates,
-                skip_above=SKIP_ABOVE,
-            )
+        flips += quality_flips(
+            state, metric=flip_metric, candidate_mask=candidates, skip_above=SKIP_ABOVE
         )
         q = state.qualities(opt_metric)
     bad = q < limit
     if not bad.any():
         return flips, 0
     vs = worst_first(state.tets, q, bad, movable)
-    opt = optimize_vertices(
-        state.points,
-        state.tets,
-        vs,
-        metric=opt_metric,
-        slide=state.slide,
-        angles=state.angles,
+    moved = move_vertices(state, vs, metric=opt_metric)
+    flips += quality_flips(
+        state, metric=flip_metric, candidate_mask=state.qualities(opt_metric) < limit
     )
-    state.points = opt.points
-    flips += state.flipped(
-        flip_to_quality(
-            state.points,
-            state.tets,
-            state.locked,
-            neighbors=state.neighbors,
-            angles=state.angles,
-            metric=flip_metric,
-            candidate_mask=state.qualities(opt_metric) < limit,
-        )
-    )
-    return flips, opt.moved
+    return flips, moved
 
 
 def worst_first(
@@ -265,32 +271,15 @@ def dihedral_finish(
         if not bad.any():
             return
         if flips:
-            state.flipped(
-                flip_to_quality(
-                    state.points,
-                    state.tets,
-                    state.locked,
-                    neighbors=state.neighbors,
-                    angles=state.angles,
-                    metric="min_sine_rho",
-                    candidate_mask=bad,
-                )
-            )
+            quality_flips(state, metric="min_sine_rho", candidate_mask=bad)
         q = state.qualities("dihedral")
         bad = q < target
         vs = worst_first(state.tets, q, bad, movable)
         if len(vs) == 0:
             return
-        state.points = optimize_vertices(
-            state.points,
-            state.tets,
-            vs,
-            metric="dihedral",
-            guard="radius_ratio",
-            guard_floor=rho_guard,
-            slide=state.slide,
-            angles=state.angles,
-        ).points
+        move_vertices(
+            state, vs, metric="dihedral", guard="radius_ratio", guard_floor=rho_guard
+        )
 
 
 def polish_round(
@@ -330,20 +319,12 @@ def polish_round(
         return 0
     # flips that raise the mean (a min-objective flip can lower it: 2-3 flips
     # add tets), never below the floors
-    return state.flipped(
-        flip_to_quality(
-            state.points,
-            state.tets,
-            state.locked,
-            neighbors=state.neighbors,
-            angles=state.angles,
-            metric=flip_metric,
-            objective="sum",
-            floor=floor,
-            skip_above=POLISH_FLIP_START_BELOW
-            if flip_metric == "radius_ratio"
-            else None,
-            guard_metric="min_sine",
-            guard_floor=smallest,
-        )
+    return quality_flips(
+        state,
+        metric=flip_metric,
+        objective="sum",
+        floor=floor,
+        skip_above=POLISH_FLIP_START_BELOW if flip_metric == "radius_ratio" else None,
+        guard_metric="min_sine",
+        guard_floor=smallest,
     )
