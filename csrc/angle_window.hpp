@@ -97,6 +97,21 @@ inline double window_excess_row(Points points, const AngleWindow& w, const index
   return window_excess(w, points[r[0]], points[r[1]], points[r[2]], points[r[3]]);
 }
 
+// The worst excess of the tets (x, a, b, c) over the n triangles of a vertex's
+// link, corners(j, a, b, c) giving triangle j; it stops early once one exceeds
+// `stop` (a caller testing against a limit needs no more).
+template <typename Corners>
+inline double link_excess(const AngleWindow& w, Points points, const double* x,
+                          index_t n, Corners&& corners, double stop = WINDOW_FLAT) {
+  double worst = -WINDOW_FLAT;
+  for (index_t j = 0; j < n && worst <= stop; ++j) {
+    index_t a, b, c;
+    corners(j, a, b, c);
+    worst = std::max(worst, window_excess(w, x, points[a], points[b], points[c]));
+  }
+  return worst;
+}
+
 // The most the new tets may exceed the window, given the old tets' worst excess.
 inline double window_limit(double old_excess) {
   return std::max(old_excess, 0.0) - WINDOW_MARGIN;

@@ -152,16 +152,13 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
   if (worst <= 0.0) return false;
   const double limit = std::min(worst, p.floor);
   const double guard_limit = std::min(worst_guard, p.guard_floor);
-  double window_max = 0.0;
-  if (p.window.on) {
-    double old_excess = -WINDOW_FLAT;
-    for (index_t j = 0; j < n; ++j) {
-      const index_t* l = link + 3 * j;
-      old_excess = std::max(old_excess, window_excess(p.window, x, points[l[0]],
-                                                      points[l[1]], points[l[2]]));
-    }
-    window_max = window_limit(old_excess);
-  }
+  auto corners = [link](index_t j, index_t& a, index_t& b, index_t& c) {
+    a = link[3 * j];
+    b = link[3 * j + 1];
+    c = link[3 * j + 2];
+  };
+  const double window_max =
+      p.window.on ? window_limit(link_excess(p.window, points, x, n, corners)) : 0.0;
   const int mode = slide.mode[v];
   const double* dir = slide.direction[v];
   double step = 0.05 * scale;
@@ -197,11 +194,8 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
           }
         }
       }
-      for (index_t j = 0; ok && p.window.on && j < n; ++j) {
-        const index_t* l = link + 3 * j;
-        ok = window_excess(p.window, xt, points[l[0]], points[l[1]], points[l[2]]) <=
-             window_max;
-      }
+      ok = ok && (!p.window.on ||
+                  link_excess(p.window, points, xt, n, corners, window_max) <= window_max);
       if (ok) {
         x[0] = xt[0];
         x[1] = xt[1];

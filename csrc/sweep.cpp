@@ -235,16 +235,15 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
                           corner_radius_ratio(x, points[l.a], points[l.b], points[l.c]));
     }
   }
-  double window_max = 0.0;
-  if (opts.window.on) {
-    double old_excess = -WINDOW_FLAT;
-    for (index_t j = 0; j < n; ++j) {
-      const Link& l = link[static_cast<std::size_t>(j)];
-      old_excess = std::max(
-          old_excess, window_excess(opts.window, x, points[l.a], points[l.b], points[l.c]));
-    }
-    window_max = window_limit(old_excess);
-  }
+  auto corners = [&link](index_t j, index_t& a, index_t& b, index_t& c) {
+    const Link& l = link[static_cast<std::size_t>(j)];
+    a = l.a;
+    b = l.b;
+    c = l.c;
+  };
+  const double window_max =
+      opts.window.on ? window_limit(link_excess(opts.window, points, x, n, corners))
+                     : 0.0;
   double frac = 1.0;
   double x_new[3];
   for (int attempt = 0; attempt <= GUARD_SHORTENINGS; ++attempt) {
@@ -267,12 +266,10 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
       }
       if (opts.use_guard) q_after = std::min(q_after, corner_radius_ratio(x_new, pa, pb, pc));
     }
-    bool ok = legal && (!opts.use_guard || q_after >= std::min(q_before, opts.guard));
-    for (index_t j = 0; ok && opts.window.on && j < n; ++j) {
-      const Link& l = link[static_cast<std::size_t>(j)];
-      ok = window_excess(opts.window, x_new, points[l.a], points[l.b], points[l.c]) <=
-           window_max;
-    }
+    const bool ok =
+        legal && (!opts.use_guard || q_after >= std::min(q_before, opts.guard)) &&
+        (!opts.window.on ||
+         link_excess(opts.window, points, x_new, n, corners, window_max) <= window_max);
     if (ok) {
       x[0] = x_new[0];
       x[1] = x_new[1];
