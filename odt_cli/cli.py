@@ -26,7 +26,7 @@ from .console import Exit, bad_input, configure_logging, error, from_interrupt
 from .errors import CoreMissingError, OdtError
 
 if TYPE_CHECKING:
-    from .batch import Reports
+    from .batch import Reports, Runner
     from .tasks import Task
 
 
@@ -164,7 +164,7 @@ def stats(
       odt stats *.msh --json | jq .radius_ratio.min
       odt stats *.msh --csv --jobs 4 > quality.csv
     """
-    from .batch import Reports, Runner, below_target, exit_status, run_batch
+    from .batch import Reports, Runner
     from .errors import UsageError
     from .tasks import Task
 
@@ -188,12 +188,7 @@ def stats(
         Task("stats", path, threshold=threshold, histograms=plot_path is not None)
         for path in meshes
     ]
-    outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
-    status = exit_status(outcomes)
-    if status != Exit.OK:
-        sys.exit(status)
-    if below_target(outcomes, fail_below):
-        sys.exit(Exit.BELOW_TARGET)
+    _run_batch(ctx, runner, tasks, reports, verbosity, fail_below)
 
 
 @main.command()
@@ -469,14 +464,7 @@ def _run(
     fail_below: float | None,
 ) -> None:
     """Run an improve or generate command's tasks, report them, exit."""
-    from .batch import (
-        Runner,
-        below_target,
-        exit_status,
-        finish_single,
-        run_batch,
-        single,
-    )
+    from .batch import Runner, below_target, finish_single, single
     from .paths import make_folder
 
     if not batch:
@@ -491,6 +479,21 @@ def _run(
             make_folder(out_dir)
     except OdtError as err:
         bad_input(err)
+    _run_batch(ctx, runner, tasks, reports, verbosity, fail_below)
+
+
+def _run_batch(
+    ctx: click.Context,
+    runner: Runner,
+    tasks: list[Task],
+    reports: Reports,
+    verbosity: int,
+    fail_below: float | None,
+) -> None:
+    """Run a batch, report it, and exit with the worst failure's status, or 3
+    when a result is below ``--fail-below``."""
+    from .batch import below_target, exit_status, run_batch
+
     outcomes = run_batch(runner, tasks, reports, verbosity=verbosity, debug=_debug(ctx))
     status = exit_status(outcomes)
     if status != Exit.OK:
