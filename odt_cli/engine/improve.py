@@ -60,7 +60,7 @@ from .outcome import (
     widened_angles,
     worse_figure,
 )
-from .quality import summarize
+from .quality import QualitySummary, summarize
 from .quality_phase import QUALITY_CHOICES, polish, repair, worst
 from .retriangulate import flip_to_delaunay
 from .sizing import (
@@ -282,6 +282,7 @@ def improve(
         size_field=size_field,
         on_stage=on_stage,
         angles=input_angles(result.before),
+        before=result.before,
     )
     b, a, f = kept.before, kept.after, result.after
     notes = dict(kept.notes)
@@ -308,9 +309,11 @@ def _improve(
     size_field: npt.ArrayLike | None,
     on_stage: Callable[[str, float], None] | None,
     angles: tuple[float, float] | None = None,
+    before: QualitySummary | None = None,
 ) -> ImproveResult:
     """One run of :func:`improve`, its moves and flips held within the dihedral
-    window ``angles`` (radians) if given."""
+    window ``angles`` (radians) if given; ``before`` is the input's summary when
+    an earlier run measured it."""
     start = time.perf_counter()
 
     def enter(name: str) -> None:
@@ -326,7 +329,8 @@ def _improve(
         target = input_sizes(mesh.points, mesh.tets)
         sizing_name = opts.sizing
     rng = np.random.default_rng(opts.seed)
-    before = summarize(mesh, threshold=opts.threshold)
+    if before is None:
+        before = summarize(mesh, threshold=opts.threshold)
     order = WorkOrder.of(mesh)
     movable = mesh.free_vertex_mask[order.perm]
     slide = (
