@@ -62,6 +62,59 @@ void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
   }
 }
 
+namespace {
+
+// Pseudo-angles of two candidates for an extreme that differ by less than this
+// are both measured by atan2.  r = c / (s + |c|) of the pair (s, c) = (|n_i x
+// n_j|, -n_i . n_j) decreases with the angle atan2(s, c) in [0, pi], with slope
+// at most 1 in magnitude (-1 / (|cos| + sin)^2), and is computed within 3e-16;
+// atan2 is within 1 ulp (4.4e-16 at pi).  Two angles whose rounded atan2 could
+// come out in the other order than their r are within 2 ulp of each other, so
+// their computed r within 1.5e-15: under this, with room to spare.
+constexpr double PSEUDO_ANGLE_TIE = 1e-14;
+
+// Smallest and largest of the six interior dihedral angles from the face
+// normals: min and max of atan2(s, c) over the pairs, bit for bit, with atan2
+// on the pairs whose pseudo-angle is within PSEUDO_ANGLE_TIE of the extreme
+// (and on any pair with s + |c| zero or not finite, which r cannot rank).
+inline void dihedral_extremes(const double nrm[4][3], double& lo, double& hi) {
+  double s[6], c[6], r[6];
+  bool ranked[6];
+  double r_max = -std::numeric_limits<double>::infinity();
+  double r_min = std::numeric_limits<double>::infinity();
+  int e = 0;
+  for (int i = 0; i < 4; ++i) {
+    for (int j = i + 1; j < 4; ++j, ++e) {
+      const double cx = nrm[i][1] * nrm[j][2] - nrm[i][2] * nrm[j][1];
+      const double cy = nrm[i][2] * nrm[j][0] - nrm[i][0] * nrm[j][2];
+      const double cz = nrm[i][0] * nrm[j][1] - nrm[i][1] * nrm[j][0];
+      const double dot =
+          nrm[i][0] * nrm[j][0] + nrm[i][1] * nrm[j][1] + nrm[i][2] * nrm[j][2];
+      s[e] = std::sqrt(cx * cx + cy * cy + cz * cz);
+      c[e] = -dot;
+      const double den = s[e] + std::fabs(c[e]);
+      ranked[e] = den > 0.0 && std::isfinite(den);
+      if (ranked[e]) {
+        r[e] = c[e] / den;
+        r_max = std::max(r_max, r[e]);
+        r_min = std::min(r_min, r[e]);
+      }
+    }
+  }
+  lo = std::numeric_limits<double>::infinity();
+  hi = -std::numeric_limits<double>::infinity();
+  for (e = 0; e < 6; ++e) {
+    const bool small = !ranked[e] || r[e] >= r_max - PSEUDO_ANGLE_TIE;
+    const bool large = !ranked[e] || r[e] <= r_min + PSEUDO_ANGLE_TIE;
+    if (!small && !large) continue;
+    const double ang = std::atan2(s[e], c[e]);
+    if (small) lo = std::min(lo, ang);
+    if (large) hi = std::max(hi, ang);
+  }
+}
+
+}  // namespace
+
 void tet_measures(Points points, Tets tets, double* out, int threads) {
   parallel_for(0, tets.n, threads, [&](index_t t) {
     const index_t* c = tets[t];
@@ -71,21 +124,11 @@ void tet_measures(Points points, Tets tets, double* out, int threads) {
     double nrm[4][3];
     face_normals(p, nrm);
     // interior dihedral angle = pi - angle between the outward normals, by atan2
-    // as quality.dihedral_angles (accurate near 0 and pi)
-    double lo = std::numeric_limits<double>::infinity();
-    double hi = -std::numeric_limits<double>::infinity();
-    for (int i = 0; i < 4; ++i) {
-      for (int j = i + 1; j < 4; ++j) {
-        const double cx = nrm[i][1] * nrm[j][2] - nrm[i][2] * nrm[j][1];
-        const double cy = nrm[i][2] * nrm[j][0] - nrm[i][0] * nrm[j][2];
-        const double cz = nrm[i][0] * nrm[j][1] - nrm[i][1] * nrm[j][0];
-        const double dot =
-            nrm[i][0] * nrm[j][0] + nrm[i][1] * nrm[j][1] + nrm[i][2] * nrm[j][2];
-        const double ang = std::atan2(std::sqrt(cx * cx + cy * cy + cz * cz), -dot);
-        lo = std::min(lo, ang);
-        hi = std::max(hi, ang);
-      }
-    }
+    // as quality.dihedral_angles (accurate near 0 and pi); only the smallest and
+    // largest are needed, so the six are ranked first by a pseudo-angle and
+    // atan2 runs on the few that can be extreme (dihedral_extremes)
+    double lo, hi;
+    dihedral_extremes(nrm, lo, hi);
     double l2 = 0.0;
     for (int i = 0; i < 4; ++i) {
       for (int j = i + 1; j < 4; ++j) {

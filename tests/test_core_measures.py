@@ -3,6 +3,8 @@ the numpy measures of :mod:`quality`, hand cases and direct numpy loops."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -256,3 +258,56 @@ def test_bad_arguments_raise_value_errors(sample):
         _core.tet_qualities(points, tets, 4)
     with pytest.raises(TypeError):  # not (m, 4)
         _core.tet_measures(points, tets[:, :3])
+
+
+def _atan2_extremes(tp: np.ndarray) -> np.ndarray:
+    """Smallest and largest dihedral angle of each tet by a direct loop: atan2 of
+    all six normal pairs, in the kernel's arithmetic (Python floats are doubles,
+    and the core is built with -ffp-contract=off)."""
+    faces = ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1))  # csrc/tet.hpp face_normals
+    out = np.empty((len(tp), 2))
+    for t, p in enumerate(tp.tolist()):
+        nrm = []
+        for a, b, c in faces:
+            u = [p[b][i] - p[a][i] for i in range(3)]
+            w = [p[c][i] - p[a][i] for i in range(3)]
+            nrm.append(
+                (
+                    u[1] * w[2] - u[2] * w[1],
+                    u[2] * w[0] - u[0] * w[2],
+                    u[0] * w[1] - u[1] * w[0],
+                )
+            )
+        angles = []
+        for i in range(4):
+            for j in range(i + 1, 4):
+                n, m = nrm[i], nrm[j]
+                cx = n[1] * m[2] - n[2] * m[1]
+                cy = n[2] * m[0] - n[0] * m[2]
+                cz = n[0] * m[1] - n[1] * m[0]
+                dot = n[0] * m[0] + n[1] * m[1] + n[2] * m[2]
+                angles.append(math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), -dot))
+        out[t] = min(angles), max(angles)
+    return out
+
+
+def test_dihedral_extremes_are_those_of_all_six_atan2_bit_for_bit():
+    # tet_measures ranks the six angles by a pseudo-angle and takes atan2 only
+    # near the extremes: ties (regular tets, integer corners, perturbations at
+    # round-off) are where a wrong pick would show
+    rng = np.random.default_rng(7)
+    tp = np.concatenate(
+        [
+            REGULAR[None].repeat(4, axis=0),
+            REGULAR[None] + 1e-13 * rng.standard_normal((300, 4, 3)),
+            REGULAR[None] + 1e-7 * rng.standard_normal((300, 4, 3)),
+            rng.integers(-2, 3, (600, 4, 3)).astype(float),
+            rng.uniform(-10, 10, (300, 4, 3)),
+            rng.uniform(-1, 1, (100, 4, 3)) * [1.0, 1.0, 1e-9],
+        ]
+    )
+    points, tets = as_mesh(tp)
+    got = _core.tet_measures(points, tets)[:, 2:4]
+    ref = _atan2_extremes(tp)
+    same = (got == ref) | (np.isnan(got) & np.isnan(ref))
+    assert same.all(), np.flatnonzero(~same.all(axis=1))[:5]
