@@ -46,7 +46,9 @@ void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
           const double *p0 = points[c[0]], *p1 = points[c[1]];
           const double *p2 = points[c[2]], *p3 = points[c[3]];
           const double vol6 = corner_volume6(p0, p1, p2, p3);
-          const double floor = 6e-12 * std::pow(longest_edge2(p0, p1, p2, p3), 1.5);
+          const double l2 = longest_edge2(p0, p1, p2, p3);
+          if (surely_above_floor(vol6, 6e-12, l2)) continue;  // neither
+          const double floor = 6e-12 * std::pow(l2, 1.5);
           if (vol6 < -floor) ++ni;
           if (vol6 <= floor) ++nf;
         }

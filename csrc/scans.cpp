@@ -44,7 +44,9 @@ std::int64_t volumes_and_flat(Points points, Tets tets, Vec<double> vol, int thr
           const double *p2 = points[c[2]], *p3 = points[c[3]];
           const double v = corner_volume6(p0, p1, p2, p3) / 6.0;
           vol[t] = v;
-          if (v <= 1e-12 * std::pow(longest_edge2(p0, p1, p2, p3), 1.5)) ++count;
+          const double l2 = longest_edge2(p0, p1, p2, p3);
+          if (surely_above_floor(v, 1e-12, l2)) continue;
+          if (v <= 1e-12 * std::pow(l2, 1.5)) ++count;
         }
         flat[static_cast<std::size_t>(b)] = count;
       },

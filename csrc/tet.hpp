@@ -80,6 +80,16 @@ inline void face_normals(const double* const p[4], double nrm[4][3]) {
   }
 }
 
+// Whether 6 V = vol6 is surely above scale * l2 ** 1.5 (l2: the squared longest
+// edge), without std::pow: l2 * sqrt(l2) is within a few ulp of pow(l2, 1.5),
+// so a margin of 1e-12 decides for every tet but those within it of the floor
+// (and for floors too small to keep their relative precision), which then take
+// std::pow as before.  Only a sure answer: false means "compute the floor".
+inline bool surely_above_floor(double vol6, double scale, double l2) {
+  const double approx = scale * (l2 * std::sqrt(l2));
+  return approx >= 1e-290 && vol6 > approx * (1.0 + 1e-12);
+}
+
 // Square of the longest edge.
 inline double longest_edge2(const double* p0, const double* p1, const double* p2,
                             const double* p3) {
