@@ -109,6 +109,9 @@ def improve(
     for note in result.notes.values():
         warnings.warn(note, UserWarning, stacklevel=2)
     if kind == "tetmesh":
+        from .engine.quality import kept_measures
+
+        kept_measures(result.mesh, release=True)  # no cell arrays to write
         return result.mesh
     return _export(result.mesh, kind, with_quality=True)
 
@@ -290,9 +293,11 @@ def _export(mesh: TetMesh, kind: str, *, with_quality: bool) -> Any:
 
     extra = None
     if with_quality:
-        from .engine.quality import cell_quality_arrays
+        from .engine.quality import cell_quality_arrays, kept_measures
 
-        extra = cell_quality_arrays(mesh.points, mesh.tets)
+        # improve's checks measured its output already
+        measures = kept_measures(mesh, release=True)
+        extra = cell_quality_arrays(mesh.points, mesh.tets, measures=measures)
     out = to_meshio(mesh, extra)
     if kind == "pyvista":
         import pyvista  # noqa: TID251 - the one module that may

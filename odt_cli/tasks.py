@@ -341,7 +341,7 @@ def _stats_file(task: Task, sink: Sink | None) -> Outcome:
 def _improve_file(task: Task, sink: Sink | None) -> Outcome:
     from .engine.improve import bad_tets
     from .engine.improve import improve as run_improve
-    from .engine.quality import cell_quality_arrays
+    from .engine.quality import cell_quality_arrays, kept_measures
     from .errors import UsageError
     from .io import check_output, write_mesh
     from .paths import same_file
@@ -372,7 +372,11 @@ def _improve_file(task: Task, sink: Sink | None) -> Outcome:
     result = replace(result, bad=bad_tets(result.mesh, fixed, task.threshold))
     out = result.mesh
     track.stage("write")
-    write_mesh(out, task.dst, extra_cell_data=cell_quality_arrays(out.points, out.tets))
+    # the measures improve's checks took of its output, let go once read
+    measures = kept_measures(out, release=True)
+    cells = cell_quality_arrays(out.points, out.tets, measures=measures)
+    del measures
+    write_mesh(out, task.dst, extra_cell_data=cells)
     hist = plot_data(mesh, out) if task.histograms else None
     stages = track.done()
     report = improve_dict(

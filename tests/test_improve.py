@@ -293,3 +293,34 @@ def test_last_resort_is_undone_where_an_angle_stays() -> None:
     before = state.points
     engine.last_resort(state, movable)
     assert state.points is before  # restored: the saved arrays themselves
+
+
+def test_the_output_measures_kept_are_its_own():
+    # improve keeps its output's measures for its summary, its bad tets and the
+    # cell arrays written with it: they must be what a fresh pass measures
+    from odt_cli.engine.outcome import bad_tets
+    from odt_cli.engine.quality import (
+        kept_measures,
+        mesh_measures,
+        summarize_arrays,
+        tet_measure_columns,
+    )
+
+    mesh = carved_two_region(400, seed=25)
+    result = improve(mesh, ImproveOptions(cycles=2, seed=1))
+    out = result.mesh
+    kept = kept_measures(out)
+    assert kept is not None
+    fresh = tet_measure_columns(out.points, out.tets)
+    assert kept.tobytes() == fresh.tobytes()
+    fixed = ~mesh.free_vertex_mask
+    for threshold in (0.1, 0.3, 0.6):
+        with_kept = bad_tets(out, fixed, threshold)
+        assert kept_measures(out, release=True) is not None
+        assert bad_tets(out, fixed, threshold) == with_kept  # measured afresh
+        assert kept_measures(out) is None
+        mesh_measures(out, keep=True)  # as improve left it
+    plain = summarize_arrays(out.points, out.tets, threshold=0.01)
+    reread = summarize_arrays(out.points, out.tets, threshold=0.01, measures=kept)
+    assert plain == reread
+    assert result.after.radius_ratio_min == plain.radius_ratio_min

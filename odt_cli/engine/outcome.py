@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from .kernels import METRIC_IDS, face_rho_bounds, tet_qualities
 from .mesh import TetMesh
-from .quality import QualitySummary, tet_measure_columns
+from .quality import QualitySummary, kept_measures, mesh_measures
 from .sizing import SizeReport
 from .topology import TET_FACES
 
@@ -134,8 +134,16 @@ def result_notes(bad: BadTets) -> dict[str, str]:
 def bad_tets(
     mesh: TetMesh, fixed_mask: BoolArray, threshold: float = BAD_RHO
 ) -> BadTets:
-    """Count the tets below ``threshold`` and those of them that are locked."""
-    rho = np.abs(tet_qualities(mesh.points, mesh.tets, METRIC_IDS["radius_ratio"]))
+    """Count the tets below ``threshold`` and those of them that are locked.
+
+    The radius ratios are the kept measures' (``quality.mesh_measures``) when
+    there are any: the same values (``tet_measures`` and ``tet_qualities`` share
+    ``radius_ratio_and_volume``)."""
+    kept = kept_measures(mesh)
+    if kept is not None:
+        rho = kept[:, 1]
+    else:
+        rho = np.abs(tet_qualities(mesh.points, mesh.tets, METRIC_IDS["radius_ratio"]))
     bad = np.flatnonzero(rho < threshold)
     # the rows of the bad tets only (a handful; a pass over every tet each cost
     # more than the measure)
@@ -177,15 +185,17 @@ def worse_figure(
 ) -> str:
     """Which figure of the report ``final`` makes worse than the input's ("" if
     none): the worst radius ratio (below ``in_min``), and with ``angles`` the
-    smallest and largest dihedral angle, measured as the report measures them."""
+    smallest and largest dihedral angle, measured as the report measures them.
+
+    The measures are kept (``quality.mesh_measures``): the mesh that passes is
+    returned, and its summary, its bad tets and its cell arrays read them.
+    """
     if len(final.tets) == 0:
         return ""
-    if angles is None:
-        # the radius ratio alone: one pass of the cheap measure
-        rho = tet_qualities(final.points, final.tets, METRIC_IDS["radius_ratio"])
-        return "the worst radius ratio" if float(rho.min()) < in_min else ""
-    meas = tet_measure_columns(final.points, final.tets)
+    meas = mesh_measures(final, keep=True)
     rho = np.where(meas[:, 0] > 0, meas[:, 1], -meas[:, 1])  # signed, as tet_qualities
+    if angles is None:
+        return "the worst radius ratio" if float(rho.min()) < in_min else ""
     if float(rho.min()) < in_min:
         return "the worst radius ratio"
     smallest = float(np.degrees(meas[:, 2].min()))

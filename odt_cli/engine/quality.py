@@ -9,6 +9,7 @@ its mirror image; ``signed_volumes`` is the only one that sees the vertex order.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
@@ -167,11 +168,16 @@ METRICS: dict[str, Callable[[FloatArray], FloatArray]] = {
 
 
 def cell_quality_arrays(
-    points: FloatArray, tets: npt.NDArray[np.int64]
+    points: FloatArray,
+    tets: npt.NDArray[np.int64],
+    *,
+    measures: FloatArray | None = None,
 ) -> dict[str, FloatArray]:
     """The per-tet arrays written with an improved mesh: ``radius_ratio`` and
-    ``min_dihedral`` (degrees)."""
-    measures = tet_measure_columns(points, tets)
+    ``min_dihedral`` (degrees); ``measures`` are the :func:`tet_measure_columns`
+    of these arrays when the caller has them."""
+    if measures is None:
+        measures = tet_measure_columns(points, tets)
     return {
         "radius_ratio": measures[:, 1].copy(),
         "min_dihedral": np.degrees(measures[:, 2]),
@@ -232,6 +238,40 @@ def tet_measure_columns(points: FloatArray, tets: npt.NDArray[np.int64]) -> Floa
     )
 
 
+# The measures of the one mesh last kept (:func:`mesh_measures` with ``keep``):
+# improve keeps its output's, which its checks, its summary, the account of the
+# bad tets and the cell arrays written with the mesh all read.  One entry, weak:
+# it goes with the mesh (frozen, so the measures stay true).
+_KEPT: weakref.WeakKeyDictionary[TetMesh, FloatArray] = weakref.WeakKeyDictionary()
+
+
+def mesh_measures(mesh: TetMesh, *, keep: bool = False) -> FloatArray:
+    """:func:`tet_measure_columns` of ``mesh``, measured once if kept.
+
+    ``keep``: hold them (for this mesh only, replacing any other's) so later
+    calls, and :func:`kept_measures`, read them instead of measuring again.
+    """
+    hit = _KEPT.get(mesh)
+    if hit is not None:
+        return hit
+    measures = tet_measure_columns(mesh.points, mesh.tets)
+    if keep:
+        _KEPT.clear()
+        measures.flags.writeable = False
+        _KEPT[mesh] = measures
+    return measures
+
+
+def kept_measures(mesh: TetMesh, *, release: bool = False) -> FloatArray | None:
+    """The measures :func:`mesh_measures` keeps for ``mesh``, or None.
+
+    ``release``: stop keeping them (the caller's is then the last reference).
+    """
+    if release:
+        return _KEPT.pop(mesh, None)
+    return _KEPT.get(mesh)
+
+
 def numpy_measure_columns(tet_points: FloatArray) -> FloatArray:
     """:func:`tet_measure_columns` by this module's numpy measures: the compiled
     kernel's reference in the tests."""
@@ -259,15 +299,17 @@ def summarize_arrays(
     interface_faces: int = 0,
     embedded_faces: int = 0,
     free_vertices: int = 0,
+    measures: FloatArray | None = None,
 ) -> QualitySummary:
     """Measure every figure of a mesh given as arrays (see :class:`QualitySummary`).
 
-    One compiled pass (:func:`tet_measure_columns`); the numpy measures of this
-    module are the reference it is tested against.
+    One compiled pass (:func:`tet_measure_columns`; ``measures``: its result on
+    these arrays when the caller has it); the numpy measures of this module are
+    the reference it is tested against.
     """
     from .sizing import edge_means
 
-    meas = tet_measure_columns(points, tets)
+    meas = tet_measure_columns(points, tets) if measures is None else measures
     vol6, rho = meas[:, 0], meas[:, 1]
     edges = unique_edges(tets)
     # np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1), bit for
@@ -317,7 +359,10 @@ def _distinct(values: npt.NDArray[np.int64]) -> int:
 
 
 def summarize(mesh: TetMesh, *, threshold: float = 0.01) -> QualitySummary:
-    """Measure a :class:`TetMesh`; ``inverted`` counts tets stored negatively."""
+    """Measure a :class:`TetMesh`; ``inverted`` counts tets stored negatively.
+
+    Its measures are read if :func:`mesh_measures` keeps them.
+    """
     return summarize_arrays(
         mesh.points,
         mesh.tets,
@@ -328,4 +373,5 @@ def summarize(mesh: TetMesh, *, threshold: float = 0.01) -> QualitySummary:
         interface_faces=mesh.interface_face_count,
         embedded_faces=mesh.embedded_face_count,
         free_vertices=int(np.count_nonzero(mesh.free_vertex_mask)),
+        measures=kept_measures(mesh),
     )
