@@ -13,6 +13,7 @@
 #include <utility>
 
 #include "arrays.hpp"
+#include "memory.hpp"
 
 namespace odt::bind {
 
@@ -51,8 +52,8 @@ odt::Vec<const T> vec_view(const In<T, nb::ndim<1>>& a) {
 // A new 1-D numpy array of n elements, owned by the returned object.
 template <typename T>
 std::pair<Out<T>, odt::Vec<T>> new_vec(index_t n) {
-  T* data = new T[static_cast<std::size_t>(n > 0 ? n : 1)];
-  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
+  T* data = odt::big_alloc<T>(static_cast<std::size_t>(n > 0 ? n : 0));
+  nb::capsule owner(data, [](void* p) noexcept { odt::big_free(p); });
   Out<T> arr(data, {static_cast<std::size_t>(n)}, owner);
   return {arr, odt::Vec<T>{data, n}};
 }
@@ -61,8 +62,8 @@ std::pair<Out<T>, odt::Vec<T>> new_vec(index_t n) {
 template <typename T>
 std::pair<Out<T>, T*> new_mat(index_t rows, std::size_t cols) {
   const std::size_t count = static_cast<std::size_t>(rows > 0 ? rows : 0) * cols;
-  T* data = new T[count > 0 ? count : 1];
-  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
+  T* data = odt::big_alloc<T>(count);
+  nb::capsule owner(data, [](void* p) noexcept { odt::big_free(p); });
   Out<T> arr(data, {static_cast<std::size_t>(rows), cols}, owner);
   return {arr, data};
 }

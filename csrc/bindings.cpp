@@ -356,15 +356,6 @@ void bind_optimize(nb::module_& m) {
 // ------------------------------------------------------------------ flips
 using LockedIn = In<bool, nb::shape<-1, 4>>;
 
-// A new (n, K) numpy array, owned by the returned object.
-template <typename T, int K>
-std::pair<Out<T>, T*> flip_new_rows(index_t n) {
-  T* data = new T[static_cast<std::size_t>(n > 0 ? n * K : 1)];
-  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
-  Out<T> arr(data, {static_cast<std::size_t>(n), static_cast<std::size_t>(K)}, owner);
-  return {arr, data};
-}
-
 // The flip drivers' inputs, checked: shapes, and indices in range (the kernels
 // follow them without further checks).
 void flip_check(const PointsIn& points, const TetsIn& tets, const TetsIn& nbr,
@@ -399,9 +390,9 @@ nb::tuple flip_result(const odt::flip::FlipMesh& mesh, const index_t* counts,
     nb::gil_scoped_release release;
     count = odt::flip::compact_remap(mesh, remap);
   }
-  auto [out_t, t] = flip_new_rows<index_t, 4>(count);
-  auto [out_nb, nbv] = flip_new_rows<index_t, 4>(count);
-  auto [out_lk, lk] = flip_new_rows<bool, 4>(count);
+  auto [out_t, t] = new_mat<index_t>(count, 4);
+  auto [out_nb, nbv] = new_mat<index_t>(count, 4);
+  auto [out_lk, lk] = new_mat<bool>(count, 4);
   auto [out_parent, parent] = new_vec<index_t>(count);
   auto [out_counts, cv] = new_vec<index_t>(odt::flip::N_KINDS);
   for (int s = 0; s < odt::flip::N_KINDS; ++s) cv[s] = counts[s];
@@ -570,9 +561,7 @@ void bind_flips(nb::module_& m) {
 // ------------------------------------------------------------------ fallback
 // A new (n, 3) float64 numpy array, owned by the returned object.
 std::pair<Out<double>, odt::Points> fallback_new_rows3(index_t n) {
-  double* data = new double[static_cast<std::size_t>(n > 0 ? 3 * n : 1)];
-  nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<double*>(p); });
-  Out<double> arr(data, {static_cast<std::size_t>(n), 3}, owner);
+  auto [arr, data] = new_mat<double>(n, 3);
   return {arr, odt::Points{data, n}};
 }
 
@@ -723,9 +712,7 @@ void bind_sweep(nb::module_& m) {
         for (index_t i = 0; i < p; ++i)
           require(0 <= vertex_idx.data()[i] && vertex_idx.data()[i] < static_cast<index_t>(points.shape(0)),
                   "odt_targets: vertex index out of range");
-        double* data = new double[static_cast<std::size_t>(3 * (p > 0 ? p : 1))];
-        nb::capsule owner(data, [](void* q) noexcept { delete[] static_cast<double*>(q); });
-        Out<double> out(data, {static_cast<std::size_t>(p), 3}, owner);
+        auto [out, data] = new_mat<double>(p, 3);
         {
           nb::gil_scoped_release release;
           odt::odt_targets(points_view(points), tets_view(tets), vec_view(indptr),

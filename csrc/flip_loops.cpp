@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "flip_predicates.hpp"
@@ -94,13 +95,13 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
   const index_t m0 = m.n_used;
   // the first stack: every unlocked face (lower-numbered side) that is not
   // locally Delaunay, found on all threads, pushed in tet order
-  std::vector<unsigned char> violating(static_cast<std::size_t>(4 * m0), 0);
+  std::unique_ptr<unsigned char[], BigFree> violating(
+      big_alloc<unsigned char>(static_cast<std::size_t>(4 * m0)));
   parallel_for(0, m0, threads, [&](index_t t) {
     for (int k = 0; k < 4; ++k) {
       const index_t o = m.nb(t)[k];
-      if (o > t && !m.lock(t)[k] && violating_apex(points, m, t, k, o) >= 0) {
-        violating[4 * t + k] = 1;
-      }
+      violating[4 * t + k] =
+          o > t && !m.lock(t)[k] && violating_apex(points, m, t, k, o) >= 0;
     }
   });
   FaceStack stack;
@@ -110,7 +111,7 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
       if (violating[4 * t + k]) stack.push(t, k);
     }
   }
-  violating = std::vector<unsigned char>();
+  violating.reset();
   // non-Delaunay faces that admitted no flip; retried after other flips
   FaceStack waiting;
   index_t flips_at_retry = -1;

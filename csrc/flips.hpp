@@ -13,6 +13,7 @@
 
 #include "arrays.hpp"
 #include "flip_predicates.hpp"
+#include "memory.hpp"
 
 namespace odt {
 namespace flip {
@@ -27,10 +28,10 @@ class Store {
   }
   // n elements left uninitialised: the caller fills them (on all threads,
   // which also spreads the first-touch page faults)
-  void allocate(index_t n) { p_.reset(new T[static_cast<std::size_t>(n > 0 ? n : 1)]); }
+  void allocate(index_t n) { p_.reset(big_alloc<T>(static_cast<std::size_t>(n))); }
   // n >= `keep`: the first `keep` elements are kept, the rest set to `fill`
   void grow(index_t keep, index_t n, T fill) {
-    std::unique_ptr<T[]> q(new T[static_cast<std::size_t>(n > 0 ? n : 1)]);
+    std::unique_ptr<T[], BigFree> q(big_alloc<T>(static_cast<std::size_t>(n)));
     if (keep > 0) std::memcpy(q.get(), p_.get(), sizeof(T) * keep);
     for (index_t i = keep; i < n; ++i) q[i] = fill;
     p_ = std::move(q);
@@ -39,7 +40,7 @@ class Store {
   T& operator[](index_t i) const { return p_[i]; }
 
  private:
-  std::unique_ptr<T[]> p_;
+  std::unique_ptr<T[], BigFree> p_;  // big_alloc: huge pages for the slots
 };
 
 // One tet: its corners and its neighbours on one cache line, as the flips
