@@ -70,9 +70,13 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
       const index_t o = nbr[i][k];
       m.nb(i)[k] = o;
       bool lock = locked[4 * i + k];
+      // the neighbour's rows only where it has a locked face (4 bytes, not 32)
       if (!lock && o >= 0) {
-        for (int j = 0; j < 4; ++j) {
-          if (nbr[o][j] == i && locked[4 * o + j]) lock = true;
+        const bool* lo = locked + 4 * o;
+        if (lo[0] | lo[1] | lo[2] | lo[3]) {
+          for (int j = 0; j < 4; ++j) {
+            if (nbr[o][j] == i && lo[j]) lock = true;
+          }
         }
       }
       m.lock(i)[k] = lock;

@@ -1247,6 +1247,29 @@ def test_bad_input_is_rejected(kwargs: dict[str, object], match: str) -> None:
 
 
 @pytest.mark.parametrize(
+    ("tets", "neighbors", "match"),
+    [
+        ([[0, 1, 2, 9]], [[-1, -1, -1, -1]], "tet index out of range"),
+        ([[0, 1, 2, 3]], [[-1, 1, -1, -1]], "neighbor out of range"),
+        ([[0, 1, 2, 3]], [[-1, -2, -1, -1]], "neighbor out of range"),
+    ],
+)
+def test_given_neighbors_are_range_checked(
+    tets: list[list[int]], neighbors: list[list[int]], match: str
+) -> None:
+    """With neighbours given, the kernels' own check refuses bad indices."""
+    args = {
+        "points": bipyramid(0.5)[:4],
+        "tets": np.array(tets),
+        "locked": np.ones((1, 4), bool),
+        "neighbors": np.array(neighbors),
+    }
+    for driver in (flip_to_delaunay, flip_to_quality):
+        with pytest.raises(ValueError, match=match):
+            driver(**args)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         ({"guard_metric": "volume"}, "guard_metric must be None"),

@@ -444,19 +444,19 @@ def _prepare(
         raise ValueError(f"tets must have shape (m, 4), got {t.shape}")
     if lk.shape != t.shape:
         raise ValueError(f"locked must have shape {t.shape}, got {lk.shape}")
-    if t.size and not 0 <= t.min() <= t.max() < len(pts):
-        raise ValueError(
-            f"tets use point indices {t.min()}..{t.max()}, "
-            f"but there are {len(pts)} points"
-        )
     if neighbors is None:
+        if t.size and not 0 <= t.min() <= t.max() < len(pts):
+            raise ValueError(
+                f"tets use point indices {t.min()}..{t.max()}, "
+                f"but there are {len(pts)} points"
+            )
         nbr = tet_neighbors(t, len(pts))
     else:
+        # the kernels check the index ranges of both in one pass (1M tets: four
+        # numpy reductions here cost 8 ms a call, 31 calls a run)
         nbr = np.ascontiguousarray(neighbors, dtype=np.int64)
         if nbr.shape != t.shape:
             raise ValueError(f"neighbors must have shape {t.shape}, got {nbr.shape}")
-        if nbr.size and not -1 <= nbr.min() <= nbr.max() < len(t):
-            raise ValueError(f"neighbors must lie in -1..{len(t) - 1}")
     return pts, t, nbr, lk
 
 
