@@ -46,7 +46,8 @@ void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
           const double *p0 = points[c[0]], *p1 = points[c[1]];
           const double *p2 = points[c[2]], *p3 = points[c[3]];
           const double vol6 = corner_volume6(p0, p1, p2, p3);
-          const double floor = 6e-12 * std::pow(longest_edge2(p0, p1, p2, p3), 1.5);
+          const double l2 = longest_edge2(p0, p1, p2, p3);
+          const double floor = 6e-12 * (l2 * std::sqrt(l2));  // l^3, without pow
           if (vol6 < -floor) ++ni;
           if (vol6 <= floor) ++nf;
         }

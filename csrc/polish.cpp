@@ -187,8 +187,8 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
       if (ok) {
         for (index_t j = 0; j < n; ++j) {
           const index_t* l = link + 3 * j;
-          if (corner_min_sine(xt, points[l[0]], points[l[1]], points[l[2]]) <
-              guard_limit) {
+          if (!min_sine_at_least(xt, points[l[0]], points[l[1]], points[l[2]],
+                                 guard_limit)) {
             ok = false;
             break;
           }

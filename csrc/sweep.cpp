@@ -258,7 +258,8 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
       const double* pb = points[l.b];
       const double* pc = points[l.c];
       const double vol6 = corner_volume6(x_new, pa, pb, pc);
-      if (vol6 <= 6.0 * VOLUME_EPS * std::pow(longest_edge2(x_new, pa, pb, pc), 1.5)) {
+      const double l2 = longest_edge2(x_new, pa, pb, pc);
+      if (vol6 <= 6.0 * VOLUME_EPS * (l2 * std::sqrt(l2))) {  // l^3: pow cost 5 %
         if (attempt == 0) return ILLEGAL;
         q_after = -1.0;
         legal = false;

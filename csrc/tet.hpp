@@ -95,16 +95,23 @@ inline double longest_edge2(const double* p0, const double* p1, const double* p2
   return best;
 }
 
-inline double doubled_area(const double* a, const double* b, const double* c) {
+// Twice the area of triangle abc, squared, and its square root.
+inline double doubled_area2(const double* a, const double* b, const double* c) {
   const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
   const double wx = c[0] - a[0], wy = c[1] - a[1], wz = c[2] - a[2];
   const double cx = uy * wz - uz * wy, cy = uz * wx - ux * wz, cz = ux * wy - uy * wx;
-  return std::sqrt(cx * cx + cy * cy + cz * cz);
+  return cx * cx + cy * cy + cz * cz;
+}
+inline double doubled_area(const double* a, const double* b, const double* c) {
+  return std::sqrt(doubled_area2(a, b, c));
 }
 
-inline double edge_length(const double* a, const double* b) {
+inline double edge_length2(const double* a, const double* b) {
   const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
-  return std::sqrt(dx * dx + dy * dy + dz * dz);
+  return dx * dx + dy * dy + dz * dz;
+}
+inline double edge_length(const double* a, const double* b) {
+  return std::sqrt(edge_length2(a, b));
 }
 
 // Smallest sine of the six dihedral angles over that of the regular tet:
@@ -126,6 +133,30 @@ inline double corner_min_sine(const double* p0, const double* p1, const double* 
   best = std::min(best, v * edge_length(p0, p1) / (a2 * a3));
   best /= 2.0 * std::sqrt(2.0) / 3.0;
   return vol6 > 0 ? best : -best;
+}
+
+// Whether corner_min_sine(p0, p1, p2, p3) >= g, for the guards: for a positive
+// tet and g > 0 by squares, with no square root or division (the polish tests
+// every tet of a star at every accepted trial); the same answer but where the
+// two sides agree to round-off.  sin / K >= g with sin = 6V l_e / (a_i a_j)
+// (a: doubled face areas) is 36 V^2 l_e^2 >= g^2 K^2 a_i^2 a_j^2, K^2 = 8 / 9.
+inline bool min_sine_at_least(const double* p0, const double* p1, const double* p2,
+                              const double* p3, double g) {
+  const double vol6 = corner_volume6(p0, p1, p2, p3);
+  if (!(vol6 > 0.0) || !(g > 0.0)) return corner_min_sine(p0, p1, p2, p3) >= g;
+  const double a0 = doubled_area2(p1, p2, p3);
+  const double a1 = doubled_area2(p0, p2, p3);
+  const double a2 = doubled_area2(p0, p1, p3);
+  const double a3 = doubled_area2(p0, p1, p2);
+  if (a0 <= 0.0 || a1 <= 0.0 || a2 <= 0.0 || a3 <= 0.0) return false;  // 0 < g
+  const double v2 = vol6 * vol6;
+  const double t = g * g * (8.0 / 9.0);
+  return v2 * edge_length2(p2, p3) >= t * (a0 * a1) &&
+         v2 * edge_length2(p1, p3) >= t * (a0 * a2) &&
+         v2 * edge_length2(p1, p2) >= t * (a0 * a3) &&
+         v2 * edge_length2(p0, p3) >= t * (a1 * a2) &&
+         v2 * edge_length2(p0, p2) >= t * (a1 * a3) &&
+         v2 * edge_length2(p0, p1) >= t * (a2 * a3);
 }
 
 // 12 (3 V)^(2/3) / sum l^2, signed: negative when inverted.
