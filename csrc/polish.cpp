@@ -136,7 +136,9 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
   scale /= static_cast<double>(3 * n);
   double x[3] = {pv[0], pv[1], pv[2]};
   double xt[3], g[3] = {0.0, 0.0, 0.0}, gt[3];
-  double total = 0.0, worst = kInf, worst_guard = kInf;
+  // guard_limit = min(the star's smallest sine, guard_floor): the sine itself
+  // only of tets below the floor (in a polished mesh, hardly any)
+  double total = 0.0, worst = kInf, guard_limit = p.guard_floor;
   for (index_t j = 0; j < n; ++j) {
     const double* pa = points[link[3 * j]];
     const double* pb = points[link[3 * j + 1]];
@@ -147,11 +149,12 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     g[0] += gt[0];
     g[1] += gt[1];
     g[2] += gt[2];
-    worst_guard = std::min(worst_guard, corner_min_sine(x, pa, pb, pc));
+    if (!min_sine_at_least(x, pa, pb, pc, guard_limit)) {
+      guard_limit = std::min(guard_limit, corner_min_sine(x, pa, pb, pc));
+    }
   }
   if (worst <= 0.0) return false;
   const double limit = std::min(worst, p.floor);
-  const double guard_limit = std::min(worst_guard, p.guard_floor);
   auto corners = [link](index_t j, index_t& a, index_t& b, index_t& c) {
     a = link[3 * j];
     b = link[3 * j + 1];
