@@ -766,6 +766,7 @@ void bind_sizes(nb::module_& m) {
 }  // namespace
 
 void bind_topology(nb::module_& m);  // bind_topology.cpp
+void bind_io(nb::module_& m);        // bind_io.cpp
 
 NB_MODULE(_core, m) {
   m.doc() = "odt's compiled kernels (C++17); see csrc/ for one file per concern.";
@@ -777,4 +778,5 @@ NB_MODULE(_core, m) {
   bind_sizes(m);
   bind_fallback(m);
   bind_topology(m);
+  bind_io(m);
 }

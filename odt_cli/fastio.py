@@ -14,13 +14,15 @@ XML ``.vtu`` (inline ASCII or base64, zlib-compressed or not).  Writers: Gmsh 2.
 ASCII, byte for byte as meshio writes it, and ``.vtu`` with uncompressed inline
 base64 arrays (the layout VTK itself writes).
 
-This module imports neither meshio nor anything of ``odt_cli``; it knows nothing of
-errors shown to users.
+This module imports neither meshio nor anything of ``odt_cli`` but the compiled
+core's number parser (``csrc/parse.cpp``, 5-10 times ``np.fromstring``; numpy's
+where the core is not built); it knows nothing of errors shown to users.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import logging
 import sys
 import warnings
@@ -80,10 +82,35 @@ def read(path: str | Path, file_format: str) -> RawMesh:
 
 # ------------------------------------------------------------------- helpers
 def _numbers(block: bytes, dtype: npt.DTypeLike) -> Array:
-    """Parse whitespace-separated numbers; raise on anything else."""
+    """Parse whitespace-separated numbers; raise on anything else.
+
+    The compiled parser gives np.fromstring's values; a token it refuses (a hex
+    float, ``1.0`` among integers, ...) goes to numpy, which decides.
+    """
     if not block or block.isspace():  # np.fromstring makes one bogus number of it
         return np.empty(0, dtype=dtype)
+    kind = np.dtype(dtype)
+    parse = _compiled_parser()
+    if parse is not None and type(block) is bytes and kind in _PARSED:
+        values = parse(block, kind == np.int64)
+        if values is not None:
+            return values
     return np.fromstring(block, dtype=dtype, sep=" ")
+
+
+_PARSED = (np.dtype(np.float64), np.dtype(np.int64))
+
+
+@functools.cache
+def _compiled_parser() -> Callable[[bytes, bool], Array | None] | None:
+    """``(text, ints) -> array | None`` of the compiled core, None if not built."""
+    try:
+        from odt_cli.engine import core
+
+        parse = core.load().parse_numbers
+    except Exception:  # noqa: BLE001  # any failure to load: numpy parses
+        return None
+    return lambda text, ints: parse(text, ints, core.threads())
 
 
 def _ints(values: Array) -> Array:

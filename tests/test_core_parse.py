@@ -1,0 +1,109 @@
+"""The compiled text parser (csrc/parse.cpp) against numpy's np.fromstring.
+
+fastio reads every ASCII block through it; wherever it gives an array, that
+array must be np.fromstring's, value for value and dtype for dtype; where it
+refuses a token (None), numpy parses the block as before.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from odt_cli import fastio
+from odt_cli.engine import core
+
+_core = core.load()
+
+
+def numpy_parse(text: bytes, ints: bool) -> np.ndarray | None:
+    """np.fromstring's array, or None where it warns or raises (fastio: Unsupported)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            return np.fromstring(text, dtype=np.int64 if ints else np.float64, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+
+
+def assert_agrees(text: bytes, ints: bool, threads: int = 2) -> np.ndarray | None:
+    got = _core.parse_numbers(text, ints, threads)
+    if got is not None:
+        ref = numpy_parse(text, ints)
+        assert ref is not None, text
+        assert got.dtype == ref.dtype
+        np.testing.assert_array_equal(got, ref)
+    return got
+
+
+@pytest.mark.parametrize("fmt", ["%r", "%.17g", "%.6e", "%.3f", "%g"])
+def test_floats_equal_numpy(fmt: str) -> None:
+    rng = np.random.default_rng(7)
+    x = rng.standard_normal(20_000) * 10.0 ** rng.integers(-300, 300, 20_000)
+    x[:5] = [0.0, -0.0, 1.0, -1.0, 5e-324]
+    sep = ["\n", " ", "\t", " \r\n "]
+    text = "".join(fmt % float(v) + sep[i % 4] for i, v in enumerate(x)).encode()
+    got = assert_agrees(text, ints=False)
+    assert got is not None and len(got) == len(x)
+
+
+def test_ints_equal_numpy() -> None:
+    rng = np.random.default_rng(8)
+    v = rng.integers(-(2**63), 2**63 - 1, 20_000, dtype=np.int64)
+    text = " ".join(
+        ("+" if i % 7 == 0 and n >= 0 else "") + str(n) for i, n in enumerate(v)
+    )
+    got = assert_agrees(text.encode(), ints=True)
+    assert got is not None and np.array_equal(got, v)
+
+
+def test_pieces_join_in_order() -> None:
+    """Blocks above 1 MB are parsed in pieces: same array for any thread count."""
+    text = ("\n".join(f"{i} {i * 0.5:.3f}" for i in range(400_000))).encode()
+    arrays = [_core.parse_numbers(text, False, t) for t in (1, 2, 3, 8)]
+    for a in arrays[1:]:
+        np.testing.assert_array_equal(a, arrays[0])
+    np.testing.assert_array_equal(arrays[0][::2], np.arange(400_000))
+
+
+@pytest.mark.parametrize(
+    ("text", "ints"),
+    [
+        (b"1 2 x", False),
+        (b"1 2 x", True),
+        (b"1.5x 2", False),
+        (b"0x1p3", False),
+        (b"+-1", False),
+        (b"++1", True),
+        (b"1.0 2", True),
+        (b"1e999", False),
+        (b"99999999999999999999", True),
+        (b"-", True),
+    ],
+)
+def test_refused_tokens_go_to_numpy(text: bytes, ints: bool) -> None:
+    assert _core.parse_numbers(text, ints, 1) is None
+    # and fastio then gives numpy's answer (an array, or numpy's own error)
+    ref = numpy_parse(text, ints)
+    dtype = np.int64 if ints else np.float64
+    if ref is None:
+        with pytest.raises((ValueError, DeprecationWarning)):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                fastio._numbers(text, dtype)
+    else:
+        np.testing.assert_array_equal(fastio._numbers(text, dtype), ref)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, width=64), max_size=50), st.booleans())
+def test_any_float_list(values: list[float], spaced: bool) -> None:
+    sep = "\n  " if spaced else " "
+    text = sep.join(repr(v) for v in values).encode()
+    got = assert_agrees(text, ints=False, threads=1)
+    if values:
+        assert got is not None and len(got) == len(values)
