@@ -41,11 +41,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from .boundary import slide_constraints
-from .invariants import violations
-from .kernels import (
-    inverted_and_flat,
-)
+from .invariants import cheap_check, final_ok, violations
 from .mesh import TetMesh
 from .odt import SmoothResult, smooth_odt
 from .outcome import (
@@ -65,14 +61,12 @@ from .quality_phase import QUALITY_CHOICES, polish, repair, worst
 from .retriangulate import flip_to_delaunay
 from .sizing import (
     SIZING_CHOICES,
-    check_sizes,
     corrected_sizes,
     input_sizes,
-    is_graded,
     size_report,
     tet_density,
 )
-from .state import MIN_SLACK, State, WorkOrder, restore, snapshot
+from .state import MIN_SLACK, RunSetup, State, restore, run_setup, snapshot
 
 # what a run returns lives in outcome; these names are also imported from here
 __all__ = [
@@ -259,7 +253,7 @@ def improve(
     """
     opts = options or ImproveOptions()
     start = time.perf_counter()
-    result = _improve(
+    result, setup = _improve(
         mesh, opts, on_cycle=on_cycle, size_field=size_field, on_stage=on_stage
     )
     if not (opts.quality_phase and opts.keep_angles):
@@ -275,7 +269,7 @@ def improve(
     # is only on where needed)
     if on_stage is not None:
         on_stage(ANGLE_RERUN, time.perf_counter() - start)
-    kept = _improve(
+    kept, _ = _improve(
         mesh,
         opts,
         on_cycle=on_cycle,
@@ -283,6 +277,7 @@ def improve(
         on_stage=on_stage,
         angles=input_angles(result.before),
         before=result.before,
+        setup=setup,
     )
     b, a, f = kept.before, kept.after, result.after
     notes = dict(kept.notes)
@@ -310,48 +305,34 @@ def _improve(
     on_stage: Callable[[str, float], None] | None,
     angles: tuple[float, float] | None = None,
     before: QualitySummary | None = None,
-) -> ImproveResult:
+    setup: RunSetup | None = None,
+) -> tuple[ImproveResult, RunSetup]:
     """One run of :func:`improve`, its moves and flips held within the dihedral
-    window ``angles`` (radians) if given; ``before`` is the input's summary when
-    an earlier run measured it."""
+    window ``angles`` (radians) if given, and its setup; ``before`` (the input's
+    summary) and ``setup`` are an earlier run's of the same input, if any."""
     start = time.perf_counter()
 
     def enter(name: str) -> None:
         if on_stage is not None:
             on_stage(name, time.perf_counter() - start)
 
-    if size_field is not None and opts.sizing == "uniform":
-        raise ValueError("a size_field needs sizing='input', not 'uniform'")
-    if size_field is not None:
-        target = check_sizes(size_field, mesh.n_points, "size_field")
-        sizing_name = "field"
-    else:
-        target = input_sizes(mesh.points, mesh.tets)
-        sizing_name = opts.sizing
+    su = setup if setup is not None else _setup(mesh, opts, size_field)
+    target, sizing_name, weighted = su.target, su.sizing, su.weighted
+    order, slide = su.order, su.slide
     rng = np.random.default_rng(opts.seed)
     if before is None:
         before = summarize(mesh, threshold=opts.threshold)
-    order = WorkOrder.of(mesh)
     movable = mesh.free_vertex_mask[order.perm]
-    slide = (
-        slide_constraints(mesh, tolerance=opts.slide_tolerance)
-        if opts.boundary == "slide"
-        else None
-    )
     work_slide = slide.permuted(order.perm) if slide is not None else None
     # the quality phase may also move the boundary vertices that can slide
     q_movable = movable | (work_slide.mode > 0) if work_slide is not None else movable
     state = order.state(mesh, work_slide)
     state.angles = angles
-    # a field without a grading (a uniform mesh's own sizes) runs formula (5)
-    weighted = sizing_name != "uniform" and is_graded(target)
     if weighted:
         state.sizes = target[order.perm]
         # the sizes the density starts from: the target, measured on the input
         # the way the cycles measure the mesh (a user's field keeps its own)
         state.size_gain = np.ones(len(state.sizes))
-    n_locked = int(mesh.locked_faces.sum())
-    n_flat = _flat_count(mesh.points, mesh.tets)[1]
     last_good = snapshot(state)
     # the input's worst radius ratio, less a hair: the compiled and the numpy
     # measures differ in the last bits, and an unchanged locked sliver must count
@@ -392,7 +373,7 @@ def _improve(
             smooth, n_flips, q_flips, optimized = _cycle(
                 state, movable, q_movable, opts, rng, guard, in_min, smooth_guard
             )
-        problem = _cheap_check(state, n_locked, n_flat)
+        problem = cheap_check(state, su.n_locked, su.n_flat)
         if not problem and opts.check_every_cycle:
             problem = "; ".join(violations(mesh, order.mesh(mesh, state), slide=slide))
         if problem:
@@ -434,7 +415,7 @@ def _improve(
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         restore(state, best)
         polish(state, q_movable, opts, in_min, enter=enter)
-        if not _final_ok(state, n_locked, n_flat, in_min):
+        if not final_ok(state, su.n_locked, su.n_flat, in_min):
             restore(state, best)
     enter("checks")
     final = order.mesh(mesh, state)
@@ -468,7 +449,7 @@ def _improve(
     # vertices move the boundary, by at most their displacement
     curved = slide.mode == 3 if slide is not None else np.zeros(len(fixed), bool)
     shift = np.linalg.norm(final.points[curved] - mesh.points[curved], axis=1)
-    return ImproveResult(
+    result = ImproveResult(
         mesh=final,
         before=before,
         after=after,
@@ -486,6 +467,18 @@ def _improve(
             sizing_name,
             weighted,
         ),
+    )
+    return result, su
+
+
+def _setup(
+    mesh: TetMesh, opts: ImproveOptions, size_field: npt.ArrayLike | None
+) -> RunSetup:
+    return run_setup(
+        mesh,
+        sizing=opts.sizing,
+        size_field=size_field,
+        slide_tolerance=opts.slide_tolerance if opts.boundary == "slide" else None,
     )
 
 
@@ -549,35 +542,6 @@ def _density(state: State) -> FloatArray | None:
         return None
     gain = state.size_gain if state.size_gain is not None else 1.0
     return tet_density(state.sizes * gain, state.tets)
-
-
-def _flat_count(points: FloatArray, tets: IndexArray) -> tuple[int, int]:
-    """(inverted, flat) tets: negative volume, and volume under ``volume_floor``."""
-    inverted, flat = inverted_and_flat(points, tets)
-    return int(inverted), int(flat)
-
-
-def _final_ok(state: State, n_locked: int, n_flat: int, in_min: float) -> bool:
-    """Whether a polished state may be returned: valid, worst tet >= the input's."""
-    return not _cheap_check(state, n_locked, n_flat) and (
-        float(state.qualities("radius_ratio").min()) >= in_min
-    )
-
-
-def _cheap_check(state: State, n_locked: int, n_flat: int) -> str:
-    """The per-cycle check: no inverted tet, no new flat tet, every locked face kept.
-
-    Flat tets of the input that the constraints keep (e.g. two of their faces on
-    the boundary) are allowed to stay; none may be added.
-    """
-    inverted, flat = _flat_count(state.points, state.tets)
-    if inverted:
-        return f"{inverted} inverted tets"
-    if flat > n_flat:
-        return f"flat tets increased: {n_flat} -> {flat}"
-    if int(state.locked.sum()) != n_locked:
-        return f"locked faces changed: {n_locked} -> {int(state.locked.sum())}"
-    return ""
 
 
 def _rank(in_min: float, rho_min: float, rho_mean: float) -> tuple[int, float]:

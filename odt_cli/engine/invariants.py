@@ -7,14 +7,19 @@ that passed and says so.
 from __future__ import annotations
 
 import weakref
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import core
 from .boundary import slide_violations
+from .kernels import inverted_and_flat
 from .mesh import TetMesh
 from .optimize import SlideConstraints
 from .quality import signed_volumes
+
+if TYPE_CHECKING:
+    from .state import State
 from .topology import TET_EDGES, face_keys
 
 _core = core.load()
@@ -153,3 +158,34 @@ def violations(
     if bad.any():
         problems.append(f"volume of regions {np.flatnonzero(bad).tolist()[:5]} changed")
     return problems
+
+
+# ------------------------------------------------------------ per-cycle checks
+def flat_count(points: np.ndarray, tets: np.ndarray) -> tuple[int, int]:
+    """(inverted, flat) tets: negative volume, and volume under ``volume_floor``
+    (``kernels.inverted_and_flat``)."""
+    inverted, flat = inverted_and_flat(points, tets)
+    return int(inverted), int(flat)
+
+
+def cheap_check(state: State, n_locked: int, n_flat: int) -> str:
+    """The per-cycle check: no inverted tet, no new flat tet, every locked face kept.
+
+    Flat tets of the input that the constraints keep (e.g. two of their faces on
+    the boundary) are allowed to stay; none may be added.
+    """
+    inverted, flat = flat_count(state.points, state.tets)
+    if inverted:
+        return f"{inverted} inverted tets"
+    if flat > n_flat:
+        return f"flat tets increased: {n_flat} -> {flat}"
+    if int(state.locked.sum()) != n_locked:
+        return f"locked faces changed: {n_locked} -> {int(state.locked.sum())}"
+    return ""
+
+
+def final_ok(state: State, n_locked: int, n_flat: int, in_min: float) -> bool:
+    """Whether a polished state may be returned: valid, worst tet >= the input's."""
+    return not cheap_check(state, n_locked, n_flat) and (
+        float(state.qualities("radius_ratio").min()) >= in_min
+    )

@@ -15,9 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import METRIC_IDS, Angles, tet_qualities
+from .boundary import slide_constraints
+from .kernels import METRIC_IDS, Angles, inverted_and_flat, tet_qualities
 from .mesh import TetMesh
 from .optimize import SlideConstraints
+from .sizing import check_sizes, input_sizes, is_graded
 from .topology import (
     locality_order,
     renumber_tets,
@@ -136,3 +138,58 @@ def restore(state: State, saved: State) -> None:
     state.locked, state.neighbors = saved.locked, saved.neighbors
     state.parent = saved.parent
     state._measured.update(saved._measured)
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """What a run of ``improve`` derives from its input alone (the rerun keeping
+    the angles takes the free run's): the sizing field ``target`` (``sizing``:
+    "field", "input" or "uniform"; ``weighted``: the moves follow it), the work
+    order, the slide constraints, and the locked faces and flat tets the
+    per-cycle check compares with (``invariants.cheap_check``)."""
+
+    target: FloatArray
+    sizing: str
+    weighted: bool
+    order: WorkOrder
+    slide: SlideConstraints | None
+    n_locked: int
+    n_flat: int
+
+
+def run_setup(
+    mesh: TetMesh,
+    *,
+    sizing: str,
+    size_field: npt.ArrayLike | None,
+    slide_tolerance: float | None,
+) -> RunSetup:
+    """The :class:`RunSetup` of ``mesh`` (``slide_tolerance``: None unless the
+    boundary slides).
+
+    Raises
+    ------
+    ValueError
+        A ``size_field`` with ``sizing="uniform"``, or one that does not fit.
+    """
+    if size_field is not None and sizing == "uniform":
+        raise ValueError("a size_field needs sizing='input', not 'uniform'")
+    if size_field is not None:
+        target = check_sizes(size_field, mesh.n_points, "size_field")
+        sizing = "field"
+    else:
+        target = input_sizes(mesh.points, mesh.tets)
+    return RunSetup(
+        target=target,
+        sizing=sizing,
+        # a field without a grading (a uniform mesh's own sizes) runs formula (5)
+        weighted=sizing != "uniform" and is_graded(target),
+        order=WorkOrder.of(mesh),
+        slide=(
+            None
+            if slide_tolerance is None
+            else slide_constraints(mesh, tolerance=slide_tolerance)
+        ),
+        n_locked=int(mesh.locked_faces.sum()),
+        n_flat=int(inverted_and_flat(mesh.points, mesh.tets)[1]),
+    )
