@@ -266,7 +266,10 @@ def improve(
         return result
     # the free run widened the input's dihedral range: run again with every move
     # and flip held inside it (the window slows a run and can cost mean, so it
-    # is only on where needed)
+    # is only on where needed); of the free run only its summaries are read,
+    # so its mesh (and the measures kept with it) goes before the rerun
+    before = result.before
+    del result
     if on_stage is not None:
         on_stage(ANGLE_RERUN, time.perf_counter() - start)
     kept, _ = _improve(
@@ -275,11 +278,11 @@ def improve(
         on_cycle=on_cycle,
         size_field=size_field,
         on_stage=on_stage,
-        angles=input_angles(result.before),
-        before=result.before,
+        angles=input_angles(before),
+        before=before,
         setup=setup,
     )
-    b, a, f = kept.before, kept.after, result.after
+    b, a, f = kept.before, kept.after, after
     notes = dict(kept.notes)
     notes["angles"] = (
         f"dihedral angles held within the input's {angle_range(b)} (free, the run "
