@@ -111,10 +111,11 @@ double rho_total(const double* x, Points points, const index_t* link, index_t n,
 
 // One vertex of the polish: the radius-ratio case of polish_mean, with the
 // analytic gradient (one pass per step instead of three) and the dihedral-sine
-// guard evaluated only for a step that passes the rest.  link is scratch of at
-// least 3 x the star's size.
+// guard evaluated only for a step that passes the rest.  link and far are
+// scratch of at least 3 x and 1 x the star's size.
 bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
-                   const PolishParams& p, const Slide& slide, index_t* link) {
+                   const PolishParams& p, const Slide& slide, index_t* link,
+                   double* far) {
   const index_t start = stars.indptr[v];
   const index_t n = stars.indptr[v + 1] - start;
   if (n == 0) return false;
@@ -134,6 +135,11 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     }
   }
   scale /= static_cast<double>(3 * n);
+  // the link triangles' doubled areas, fixed while v moves (every trial's rho)
+  for (index_t j = 0; j < n; ++j) {
+    const index_t* l = link + 3 * j;
+    far[j] = far_face_area(points[l[0]], points[l[1]], points[l[2]]);
+  }
   double x[3] = {pv[0], pv[1], pv[2]};
   double xt[3], g[3] = {0.0, 0.0, 0.0}, gt[3];
   // guard_limit = min(the star's smallest sine, guard_floor): the sine itself
@@ -180,7 +186,7 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
         const double* pb = points[link[3 * j + 1]];
         const double* pc = points[link[3 * j + 2]];
         double d;
-        double q = radius_ratio_and_volume(xt, pa, pb, pc, d);
+        double q = radius_ratio_given_far(xt, pa, pb, pc, far[j], d);
         if (d <= 0.0) q = -1.0;
         new_total += q;
         new_worst = std::min(new_worst, q);
@@ -236,8 +242,9 @@ index_t polish_rho(Points points, Tets tets, Stars stars, Classes classes,
         classes.class_ptr[c], classes.class_ptr[c + 1], threads,
         [&](index_t i) {
           index_t* link = thread_scratch<index_t>(3 * max_star);
+          double* far = thread_scratch<double>(max_star);
           moved[static_cast<std::size_t>(i)] = polish_vertex(
-              points, tets, stars, classes.class_idx[i], params, slide, link);
+              points, tets, stars, classes.class_idx[i], params, slide, link, far);
         },
         kVerticesPerThread);
   }

@@ -29,8 +29,20 @@ inline double corner_volume6(const double* p0, const double* p1, const double* p
 // d gets D, six times the signed volume: corner_volume6's value bit for bit
 // (the same products, one of them negated exactly), so a caller that needs
 // the orientation too computes no second volume.
-inline double radius_ratio_and_volume(const double* p0, const double* p1,
-                                      const double* p2, const double* p3, double& d) {
+// Twice the area of the face p1 p2 p3, the one opposite p0 (the last of
+// radius_ratio_and_volume's four, which a vertex's moves never change).
+inline double far_face_area(const double* p1, const double* p2, const double* p3) {
+  const double ux = p2[0] - p1[0], uy = p2[1] - p1[1], uz = p2[2] - p1[2];
+  const double vx = p3[0] - p1[0], vy = p3[1] - p1[1], vz = p3[2] - p1[2];
+  const double fx = uy * vz - uz * vy, fy = uz * vx - ux * vz, fz = ux * vy - uy * vx;
+  return std::sqrt(fx * fx + fy * fy + fz * fz);
+}
+
+// radius_ratio_and_volume with far = far_face_area(p1, p2, p3) given: the same
+// operations in the same order, so the same bits.
+inline double radius_ratio_given_far(const double* p0, const double* p1,
+                                     const double* p2, const double* p3, double far,
+                                     double& d) {
   const double ax = p1[0] - p0[0], ay = p1[1] - p0[1], az = p1[2] - p0[2];
   const double bx = p2[0] - p0[0], by = p2[1] - p0[1], bz = p2[2] - p0[2];
   const double cx = p3[0] - p0[0], cy = p3[1] - p0[1], cz = p3[2] - p0[2];
@@ -44,18 +56,19 @@ inline double radius_ratio_and_volume(const double* p0, const double* p1,
   const double nx = la * bcx + lb * cax + lc * abx;
   const double ny = la * bcy + lb * cay + lc * aby;
   const double nz = la * bcz + lb * caz + lc * abz;
-  // doubled face areas: the three at p0 are |ab|, |bc|, |ca|; the far one from p1
-  const double ux = p2[0] - p1[0], uy = p2[1] - p1[1], uz = p2[2] - p1[2];
-  const double vx = p3[0] - p1[0], vy = p3[1] - p1[1], vz = p3[2] - p1[2];
-  const double fx = uy * vz - uz * vy, fy = uz * vx - ux * vz, fz = ux * vy - uy * vx;
+  // doubled face areas: the three at p0 are |ab|, |bc|, |ca|; then the far one
   const double s = 0.5 * (std::sqrt(abx * abx + aby * aby + abz * abz) +
                           std::sqrt(bcx * bcx + bcy * bcy + bcz * bcz) +
-                          std::sqrt(cax * cax + cay * cay + caz * caz) +
-                          std::sqrt(fx * fx + fy * fy + fz * fz));
+                          std::sqrt(cax * cax + cay * cay + caz * caz) + far);
   const double denom = s * std::sqrt(nx * nx + ny * ny + nz * nz);
   if (denom <= 0.0) return 0.0;
   const double rho = 3.0 * d * d / denom;
   return std::min(rho, 1.0);
+}
+
+inline double radius_ratio_and_volume(const double* p0, const double* p1,
+                                      const double* p2, const double* p3, double& d) {
+  return radius_ratio_given_far(p0, p1, p2, p3, far_face_area(p1, p2, p3), d);
 }
 
 inline double corner_radius_ratio(const double* p0, const double* p1, const double* p2,
