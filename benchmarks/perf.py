@@ -1,17 +1,18 @@
 """Speed and memory: ``odt improve --cycles 10`` beside Gmsh's and MMG's optimisers.
 
-    python benchmarks/perf.py [MESH ...] [--repeat 2] [--peers gmsh,mmg]
-                              [--markdown FILE]
+    python benchmarks/perf.py [MESH ...] [--repeat 3] [--stat median|best]
+                              [--peers gmsh,mmg] [--markdown FILE]
 
 With no MESH it takes ``benchmarks/meshes/cube.msh`` (~57k tets), ``cube_200k.msh``,
 ``cube_445k.msh`` and ``cube_1m.msh`` (make them with
 ``python benchmarks/make_meshes.py --sizes medium,large``).  Every run is a whole
 process (start-up, read, optimise, write) of odt as installed (its Python sources
 byte-compiled first, as ``pip install .`` does) timed from spawn to exit, with its peak
-resident memory from ``wait4``; runs alternate between tools and repeat, and the
-table shows the best time of each tool, the ratios of odt's time to each peer's
-(measured in the same run of this script), time per tet per cycle and memory per
-tet, and the quality each tool reached.
+resident memory from ``wait4``; runs alternate between tools and repeat (3 times
+by default), and the table shows the median time of each tool (``--stat best``: the
+best), the ratios of odt's time to each peer's (measured in the same run of this
+script), time per tet per cycle and the largest peak memory per tet over the
+runs, and the quality each tool reached.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     """Alternate odt and the peers on each mesh and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("meshes", nargs="*", type=Path)
-    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--stat", choices=("median", "best"), default="median")
     parser.add_argument("--cycles", type=int, default=10)
     parser.add_argument("--peers", default="gmsh,mmg")
     parser.add_argument("--markdown", type=Path)
@@ -84,7 +86,7 @@ def _run(ns: argparse.Namespace) -> int:
         for path in meshes:
             ref = peers.read_tet_mesh(path)
             n_tets = len(ref.tets)
-            best: dict[str, dict[str, Any]] = {}
+            runs: dict[str, list[dict[str, Any]]] = {}
             for _ in range(ns.repeat):
                 for tool in ["odt", *peer_names]:
                     if tool == "odt":
@@ -103,24 +105,37 @@ def _run(ns: argparse.Namespace) -> int:
                             continue
                         wall, rss = proc.wall_seconds, proc.peak_rss_mb
                         stages = {}
-                    if tool not in best or wall < best[tool]["wall"]:
-                        got = peers.read_tet_mesh(out)
-                        best[tool] = {
+                    got = peers.read_tet_mesh(out)
+                    runs.setdefault(tool, []).append(
+                        {
                             "wall": wall,
                             "rss_mb": rss,
                             "stages": stages,
                             **peers.quality_summary(got.points, got.tets),
                         }
+                    )
             row = {
                 "mesh": path.name,
                 "tets": n_tets,
-                **{f"{t}": v for t, v in best.items()},
+                **{t: summary(r, ns.stat) for t, r in runs.items()},
             }
             rows.append(row)
             _print(row, peer_names, ns.cycles)
     if ns.markdown:
         ns.markdown.write_text(markdown(rows, peer_names, ns.cycles))
     return 0
+
+
+def summary(runs: list[dict[str, Any]], stat: str) -> dict[str, Any]:
+    """One tool's runs on one mesh: the run of median (or best) wall time, with
+    the largest peak memory of all of them and every wall time."""
+    by_time = sorted(runs, key=lambda r: r["wall"])
+    pick = by_time[0] if stat == "best" else by_time[(len(by_time) - 1) // 2]
+    return {
+        **pick,
+        "rss_mb": max(r["rss_mb"] for r in runs),
+        "walls": [r["wall"] for r in runs],
+    }
 
 
 def _line(row: dict[str, Any], peer_names: list[str], cycles: int) -> list[str]:
