@@ -93,6 +93,31 @@ void bind_measures(nb::module_& m) {
       nb::arg("points"), nb::arg("tets"), nb::arg("metric"), nb::arg("threads") = 1,
       "Signed quality of every tet by metric id (kernels.METRIC_IDS).");
   m.def(
+      "carried_qualities",
+      [](const PointsIn& points, const TetsIn& tets, int metric,
+         const In<double, nb::ndim<1>>& old, const In<bool, nb::ndim<1>>& kept,
+         const In<bool, nb::ndim<1>>& survived, int threads) {
+        require(metric >= 0 && metric <= 3, "carried_qualities: metric must be 0..3");
+        const index_t n = static_cast<index_t>(tets.shape(0));
+        require(static_cast<index_t>(kept.shape(0)) == n,
+                "carried_qualities: one kept flag per tet");
+        require(survived.shape(0) == old.shape(0),
+                "carried_qualities: one survived flag per old value");
+        auto [out, view] = new_vec<double>(n);
+        bool ok;
+        {
+          nb::gil_scoped_release release;
+          ok = odt::carried_qualities(points_view(points), tets_view(tets), metric,
+                                      vec_view(old), vec_view(kept), vec_view(survived),
+                                      view, threads);
+        }
+        require(ok, "carried_qualities: as many kept tets as survived ones needed");
+        return out;
+      },
+      nb::arg("points"), nb::arg("tets"), nb::arg("metric"), nb::arg("old"),
+      nb::arg("kept"), nb::arg("survived"), nb::arg("threads") = 1,
+      "tet_qualities after a flip call: the kept tets take the survived ones' old.");
+  m.def(
       "inverted_and_flat",
       [](const PointsIn& points, const TetsIn& tets, int threads) {
         std::int64_t inverted = 0, flat = 0;
@@ -390,9 +415,10 @@ void flip_start(odt::flip::FlipMesh& mesh, const TetsIn& tets, const TetsIn& nbr
                       threads);
 }
 
-// (tets, neighbors, locked, parent, counts) of the compacted result.
+// (tets, neighbors, locked, parent, counts, kept, survived) of the compacted
+// result of a flip call on n_in tets.
 nb::tuple flip_result(const odt::flip::FlipMesh& mesh, const index_t* counts,
-                      int threads) {
+                      index_t n_in, int threads) {
   std::vector<index_t> remap;
   index_t count;
   {
@@ -403,14 +429,17 @@ nb::tuple flip_result(const odt::flip::FlipMesh& mesh, const index_t* counts,
   auto [out_nb, nbv] = flip_new_rows<index_t, 4>(count);
   auto [out_lk, lk] = flip_new_rows<bool, 4>(count);
   auto [out_parent, parent] = new_vec<index_t>(count);
+  auto [out_kept, kept] = new_vec<bool>(count);
+  auto [out_survived, survived] = new_vec<bool>(n_in);
   auto [out_counts, cv] = new_vec<index_t>(odt::flip::N_KINDS);
   for (int s = 0; s < odt::flip::N_KINDS; ++s) cv[s] = counts[s];
   {
     nb::gil_scoped_release release;
     odt::flip::compact(mesh, remap, odt::Tets{t, count}, odt::Tets{nbv, count}, lk,
-                       parent, threads);
+                       parent, kept.data, survived, threads);
   }
-  return nb::make_tuple(out_t, out_nb, out_lk, out_parent, out_counts);
+  return nb::make_tuple(out_t, out_nb, out_lk, out_parent, out_counts, out_kept,
+                        out_survived);
 }
 
 void bind_flips(nb::module_& m) {
@@ -435,12 +464,13 @@ void bind_flips(nb::module_& m) {
           odt::flip::delaunay_loop(points_view(points), mesh, max_flips, guard,
                                    guard_floor, window, threads, counts);
         }
-        return flip_result(mesh, counts, threads);
+        return flip_result(mesh, counts, static_cast<index_t>(tets.shape(0)), threads);
       },
       nb::arg("points"), nb::arg("tets"), nb::arg("neighbors"), nb::arg("locked"),
       nb::arg("cap"), nb::arg("max_flips"), nb::arg("guard"), nb::arg("guard_floor"),
       nb::arg("threads"), nb::arg("angle_lo") = NAN, nb::arg("angle_hi") = NAN,
-      "Joe's flips toward Delaunay: (tets, neighbors, locked, parent, counts).");
+      "Joe's flips toward Delaunay: (tets, neighbors, locked, parent, counts, "
+      "kept, survived).");
   m.def(
       "flip_quality",
       [](const PointsIn& points, const TetsIn& tets, const TetsIn& neighbors,
@@ -471,7 +501,7 @@ void bind_flips(nb::module_& m) {
           odt::flip::quality_loop(points_view(points), mesh, cand.data(), opt, threads,
                                   counts);
         }
-        return flip_result(mesh, counts, threads);
+        return flip_result(mesh, counts, static_cast<index_t>(tets.shape(0)), threads);
       },
       nb::arg("points"), nb::arg("tets"), nb::arg("neighbors"), nb::arg("locked"),
       nb::arg("cap"), nb::arg("cand"), nb::arg("metric"), nb::arg("objective"),
@@ -479,7 +509,8 @@ void bind_flips(nb::module_& m) {
       nb::arg("max_passes"), nb::arg("max_flips"), nb::arg("guard"),
       nb::arg("guard_floor"), nb::arg("threads"), nb::arg("angle_lo") = NAN,
       nb::arg("angle_hi") = NAN,
-      "Shewchuk's quality flips: (tets, neighbors, locked, parent, counts).");
+      "Shewchuk's quality flips: (tets, neighbors, locked, parent, counts, "
+      "kept, survived).");
   // the kernels' predicates and scores, for the tests
   m.def(
       "flip_orient_scaled",

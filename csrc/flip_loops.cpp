@@ -53,6 +53,7 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
   m.lk.allocate(4 * cap);
   m.parent.allocate(cap);
   m.alive.allocate(cap);
+  m.kept.allocate(cap);
   m.free.allocate(cap);
   m.cap = cap;
   m.n_used = n;
@@ -62,6 +63,7 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
     for (int k = 0; k < 4; ++k) m.lock(i)[k] = false;
     m.parent[i] = -1;
     m.alive[i] = false;
+    m.kept[i] = false;
   });
   parallel_for(0, n, threads, [&](index_t i) {
     for (int k = 0; k < 4; ++k) {
@@ -78,6 +80,7 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
     }
     m.parent[i] = i;
     m.alive[i] = true;
+    m.kept[i] = true;
   });
 }
 
@@ -491,7 +494,8 @@ index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap) {
 }
 
 void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets,
-             Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, int threads) {
+             Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, bool* out_kept,
+             Vec<bool> out_survived, int threads) {
   parallel_for(0, m.n_used, threads, [&](index_t i) {
     const index_t r = remap[i];
     if (r < 0) return;
@@ -502,7 +506,11 @@ void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets
       out_locked[4 * r + k] = m.lock(i)[k];
     }
     out_parent[r] = m.parent[i];
+    out_kept[r] = m.kept[i];
   });
+  // a kept slot is its input tet's own (slots are numbered from the input's)
+  parallel_for(0, out_survived.n, threads,
+               [&](index_t i) { out_survived[i] = m.alive[i] && m.kept[i]; });
 }
 
 }  // namespace flip

@@ -48,9 +48,13 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
 // the number of live tets.
 index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap);
 
-// The live tets, renumbered, into the (count, 4) / (count,) outputs.
+// The live tets, renumbered, into the (count, 4) / (count,) outputs; out_kept:
+// an input tet never rewritten (its parent is then its own input index, its
+// corners the input's row); out_survived (n_in, one per input tet): that input
+// tet is one of the kept, which come out in input order.
 void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets,
-             Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, int threads);
+             Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, bool* out_kept,
+             Vec<bool> out_survived, int threads);
 
 }  // namespace flip
 }  // namespace odt

@@ -17,6 +17,7 @@ void FlipMesh::grow() {
   lk.grow(4 * cap, 4 * new_cap, false);
   parent.grow(cap, new_cap, -1);
   alive.grow(cap, new_cap, false);
+  kept.grow(cap, new_cap, false);
   free.grow(cap, new_cap, 0);
   cap = new_cap;
 }
@@ -142,7 +143,7 @@ bool all_positive(Points points, const index_t (*newv)[4], int n_new) {
 // >= 0 an outer face of the cavity, -2 - r shared with new tet r) and nothing
 // changes unless each outer face is matched exactly once.  New tets inherit the
 // parent of old[0]; faces created by the flip are unlocked, outer faces keep
-// their lock.
+// their lock.  Every slot written loses its `kept` flag.
 bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv)[4],
                 int n_new, FlipScratch& w) {
   // outer faces of the cavity: (old tet, local face) whose neighbour is outside
@@ -215,6 +216,7 @@ bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv
     w.ids[s] = slot;
     for (int k = 0; k < 4; ++k) m.tet(slot)[k] = newv[s][k];
     m.alive[slot] = true;
+    m.kept[slot] = false;
     m.parent[slot] = par;
   }
   for (int s = n_new; s < n_old; ++s) {

@@ -54,6 +54,7 @@ struct FlipMesh {
   Store<bool> lk;         // 4 per slot: that face is never removed
   Store<index_t> parent;  // input tet whose cell data the slot inherits
   Store<bool> alive;
+  Store<bool> kept;       // an input tet in its own slot, never rewritten
   Store<index_t> free;    // free list (a stack of dead slots)
   index_t cap = 0;        // slots allocated
   index_t n_used = 0;     // slots ever used (retriangulate's ctr[0])

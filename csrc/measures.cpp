@@ -29,6 +29,70 @@ void tet_qualities(Points points, Tets tets, int metric, Vec<double> out, int th
   });
 }
 
+// The k-th kept tet is the k-th survived input tet: per block of 8192 output
+// and input tets the counts, their prefix sums, then each output block finds
+// its first kept tet's input by a binary search over the input blocks and walks
+// both in step (no parent array needed: 2 bytes a tet instead of 9).
+bool carried_qualities(Points points, Tets tets, int metric, Vec<const double> old,
+                       Vec<const bool> kept, Vec<const bool> survived,
+                       Vec<double> out, int threads) {
+  constexpr index_t B = 8192;
+  const index_t n_out = (tets.n + B - 1) / B;
+  const index_t n_in = (old.n + B - 1) / B;
+  std::vector<index_t> first_out(static_cast<std::size_t>(n_out + 1), 0);
+  std::vector<index_t> first_in(static_cast<std::size_t>(n_in + 1), 0);
+  auto count = [](const bool* flag, index_t lo, index_t hi) {
+    index_t c = 0;
+    for (index_t i = lo; i < hi; ++i) c += flag[i] ? 1 : 0;
+    return c;
+  };
+  parallel_for(
+      0, n_out, threads,
+      [&](index_t b) {
+        first_out[b + 1] = count(kept.data, b * B, std::min(tets.n, (b + 1) * B));
+      },
+      1);
+  parallel_for(
+      0, n_in, threads,
+      [&](index_t b) {
+        first_in[b + 1] = count(survived.data, b * B, std::min(old.n, (b + 1) * B));
+      },
+      1);
+  for (index_t b = 0; b < n_out; ++b) first_out[b + 1] += first_out[b];
+  for (index_t b = 0; b < n_in; ++b) first_in[b + 1] += first_in[b];
+  if (first_out[n_out] != first_in[n_in]) return false;
+  parallel_for(
+      0, n_out, threads,
+      [&](index_t b) {
+        index_t j = -1;  // input of the last kept tet seen in this block
+        for (index_t t = b * B; t < std::min(tets.n, (b + 1) * B); ++t) {
+          if (kept[t]) {
+            if (j < 0) {
+              // the input block holding survived tet number first_out[b]
+              const index_t k = first_out[b];
+              const index_t c =
+                  std::upper_bound(first_in.begin(), first_in.end(), k) -
+                  first_in.begin() - 1;
+              index_t rank = first_in[c];
+              for (j = c * B;; ++j) {
+                if (survived[j] && rank++ == k) break;
+              }
+            } else {
+              for (++j; !survived[j]; ++j) {
+              }
+            }
+            out[t] = old[j];
+          } else {
+            const index_t* c = tets[t];
+            out[t] = corner_quality(metric, points[c[0]], points[c[1]], points[c[2]],
+                                    points[c[3]]);
+          }
+        }
+      },
+      1);
+  return true;
+}
+
 void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
                        std::int64_t& flat, int threads) {
   // integer counts per fixed block, summed after: the same for any thread count

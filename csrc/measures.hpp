@@ -16,6 +16,14 @@ void vertex_min(Tets tets, Vec<const double> q, Vec<const bool> mask, Vec<double
 // Signed quality of every tet by metric id (tet.hpp's Metric); out has tets.n.
 void tet_qualities(Points points, Tets tets, int metric, Vec<double> out, int threads);
 
+// tet_qualities after a flip call, from old (one per input tet): the kept tets
+// (kept[t]: an input tet no flip rewrote) are the survived input tets
+// (survived[i]) in the same order and take their old values, the others are
+// measured; false, with out unfinished, if the two counts differ.
+bool carried_qualities(Points points, Tets tets, int metric, Vec<const double> old,
+                       Vec<const bool> kept, Vec<const bool> survived,
+                       Vec<double> out, int threads);
+
 // Clearly inverted tets (6 V < -floor) and flat or inverted ones (6 V <= floor),
 // floor = 6e-12 * longest edge^3 as in invariants.volume_floor.
 void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,

@@ -58,6 +58,24 @@ def tet_qualities(points: FloatArray, tets: IndexArray, metric: int) -> FloatArr
     return _core.tet_qualities(points, tets, metric, core.threads())
 
 
+def carried_qualities(
+    points: FloatArray,
+    tets: IndexArray,
+    metric: int,
+    old: FloatArray,
+    kept: npt.NDArray[np.bool_],
+    survived: npt.NDArray[np.bool_],
+) -> FloatArray:
+    """:func:`tet_qualities` of the tets a flip call returned (a
+    ``retriangulate.FlipResult``'s ``tets``, ``kept``, ``survived``) from ``old``,
+    those of its input tets on the same points: the kept tets take the survived
+    input tets' values, in order; only the others are measured (the same kernel,
+    so bit for bit the whole mesh's figures)."""
+    return _core.carried_qualities(
+        points, tets, metric, old, kept, survived, core.threads()
+    )
+
+
 def vertex_min(
     tets: IndexArray, q: FloatArray, mask: npt.NDArray[np.bool_], n: int
 ) -> FloatArray:

@@ -128,6 +128,13 @@ class FlipResult:
     neighbors : (m', 4) int64
         ``neighbors[t, k]`` is the tet across the face omitting local vertex ``k``,
         ``-1`` on the boundary; consistent with ``tets``.
+    kept : (m',) bool
+        The tet is an input tet no flip rewrote: ``tets[t]`` is the input row
+        ``parent[t]``, so what was measured of that input tet still holds.
+    survived : (m,) bool
+        Per *input* tet: it is one of the kept tets.  The kept tets come out in
+        input order, so ``x[survived]`` of any per-input-tet array ``x`` is
+        ``x[parent[kept]]`` (without an index array).
     n_flips : int
         Total number of flips performed.
     n_flips_by_kind : dict[str, int]
@@ -141,6 +148,8 @@ class FlipResult:
     parent: IndexArray
     locked: BoolArray
     neighbors: IndexArray
+    kept: BoolArray
+    survived: BoolArray
     n_flips: int
     n_flips_by_kind: dict[str, int]
 
@@ -466,6 +475,8 @@ def _result(
     locked: BoolArray,
     parent: IndexArray,
     counts: IndexArray,
+    kept: BoolArray,
+    survived: BoolArray,
 ) -> FlipResult:
     """The kernels' compacted arrays and per-kind counts as a :class:`FlipResult`."""
     by_kind = {kind: int(c) for kind, c in zip(FLIP_KINDS, counts, strict=True)}
@@ -474,6 +485,8 @@ def _result(
         parent=parent,
         locked=locked,
         neighbors=neighbors,
+        kept=kept,
+        survived=survived,
         n_flips=int(counts.sum()),
         n_flips_by_kind=by_kind,
     )

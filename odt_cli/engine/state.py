@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .kernels import METRIC_IDS, Angles, tet_qualities
+from .kernels import METRIC_IDS, Angles, carried_qualities, tet_qualities
 from .mesh import TetMesh
 from .optimize import SlideConstraints
+from .retriangulate import FlipResult
 from .topology import (
     locality_order,
     renumber_tets,
@@ -50,31 +51,77 @@ class State:
     # the dihedral window (radians) the moves and flips keep: the input's
     # smallest and largest angle (ImproveOptions.keep_angles), or None
     angles: Angles = None
-    # metric -> (points, tets it was measured on, qualities); the arrays are only
-    # ever replaced, never changed in place, so identity tells a fresh value
-    _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray]] = field(
+    # metric -> (points, tets it was measured on, qualities or what a flip call
+    # left to carry them over); the arrays are only ever replaced, never changed
+    # in place, so identity tells a fresh value
+    _measured: dict[str, tuple[weakref.ref, weakref.ref, FloatArray | _Carry]] = field(
         default_factory=dict, repr=False
     )
 
     def qualities(self, metric: str) -> FloatArray:
         """Signed quality of every tet (compiled; ``kernels.METRIC_IDS`` names).
 
-        Read-only, and measured once per state of the arrays.
+        Read-only, and measured once per state of the arrays; after a flip call
+        only the tets it made are (see :meth:`flipped`).
         """
         hit = self._measured.get(metric)
         if hit is not None and hit[0]() is self.points and hit[1]() is self.tets:
-            return hit[2]
-        q = tet_qualities(self.points, self.tets, METRIC_IDS[metric])
+            if isinstance(hit[2], np.ndarray):
+                return hit[2]
+            old = hit[2]
+            q = carried_qualities(
+                self.points,
+                self.tets,
+                METRIC_IDS[metric],
+                old.q,
+                old.kept,
+                old.survived,
+            )
+        else:
+            q = tet_qualities(self.points, self.tets, METRIC_IDS[metric])
         q.flags.writeable = False
         self._measured[metric] = (weakref.ref(self.points), weakref.ref(self.tets), q)
         return q
 
-    def flipped(self, result: object) -> int:
-        self.tets = result.tets  # type: ignore[attr-defined]
-        self.locked = result.locked  # type: ignore[attr-defined]
-        self.neighbors = result.neighbors  # type: ignore[attr-defined]
-        self.parent = self.parent[result.parent]  # type: ignore[attr-defined]
-        return int(result.n_flips)  # type: ignore[attr-defined]
+    def flipped(self, result: FlipResult) -> int:
+        """Take the mesh a flip call made of this state's tets; the flips made.
+
+        What was measured on these points and tets carries over: when a metric
+        is next read, the tets no flip rewrote (``result.kept``) take their old
+        figures and only the new ones are measured
+        (:func:`kernels.carried_qualities`), instead of the whole mesh after every
+        flip call (1M tets: 18 ms a metric, a flip call rewriting a few thousand
+        tets).  Carried on first read, not here: a metric not read before the
+        next change costs neither time nor an array (the peak memory is in a
+        later flip call, with a snapshot's arrays alive).
+        """
+        fresh = {
+            metric: q
+            for metric, (points, tets, q) in self._measured.items()
+            if points() is self.points
+            and tets() is self.tets
+            and isinstance(q, np.ndarray)
+        }
+        self._measured.clear()  # what is not carried is stale from now on
+        self.tets = result.tets
+        self.locked = result.locked
+        self.neighbors = result.neighbors
+        self.parent = self.parent[result.parent]
+        refs = (weakref.ref(self.points), weakref.ref(self.tets))
+        for metric, q in fresh.items():
+            self._measured[metric] = (*refs, _Carry(q, result.kept, result.survived))
+        return int(result.n_flips)
+
+
+@dataclass(frozen=True, eq=False)
+class _Carry:
+    """The qualities ``q`` of a flip call's input tets, and the call's ``kept`` and
+    ``survived`` (:class:`retriangulate.FlipResult`): what carries them over (2
+    bytes a tet held until read, where the call's ``parent`` would be 8)."""
+
+    q: FloatArray
+    kept: BoolArray
+    survived: BoolArray
 
 
 @dataclass(frozen=True)
