@@ -29,8 +29,20 @@ inline double corner_volume6(const double* p0, const double* p1, const double* p
 // d gets D, six times the signed volume: corner_volume6's value bit for bit
 // (the same products, one of them negated exactly), so a caller that needs
 // the orientation too computes no second volume.
-inline double radius_ratio_and_volume(const double* p0, const double* p1,
-                                      const double* p2, const double* p3, double& d) {
+// Twice the area of the face p1 p2 p3, the one opposite p0 (the last of
+// radius_ratio_and_volume's four, which a vertex's moves never change).
+inline double far_face_area(const double* p1, const double* p2, const double* p3) {
+  const double ux = p2[0] - p1[0], uy = p2[1] - p1[1], uz = p2[2] - p1[2];
+  const double vx = p3[0] - p1[0], vy = p3[1] - p1[1], vz = p3[2] - p1[2];
+  const double fx = uy * vz - uz * vy, fy = uz * vx - ux * vz, fz = ux * vy - uy * vx;
+  return std::sqrt(fx * fx + fy * fy + fz * fz);
+}
+
+// radius_ratio_and_volume with far = far_face_area(p1, p2, p3) given: the same
+// operations in the same order, so the same bits.
+inline double radius_ratio_given_far(const double* p0, const double* p1,
+                                     const double* p2, const double* p3, double far,
+                                     double& d) {
   const double ax = p1[0] - p0[0], ay = p1[1] - p0[1], az = p1[2] - p0[2];
   const double bx = p2[0] - p0[0], by = p2[1] - p0[1], bz = p2[2] - p0[2];
   const double cx = p3[0] - p0[0], cy = p3[1] - p0[1], cz = p3[2] - p0[2];
@@ -44,18 +56,19 @@ inline double radius_ratio_and_volume(const double* p0, const double* p1,
   const double nx = la * bcx + lb * cax + lc * abx;
   const double ny = la * bcy + lb * cay + lc * aby;
   const double nz = la * bcz + lb * caz + lc * abz;
-  // doubled face areas: the three at p0 are |ab|, |bc|, |ca|; the far one from p1
-  const double ux = p2[0] - p1[0], uy = p2[1] - p1[1], uz = p2[2] - p1[2];
-  const double vx = p3[0] - p1[0], vy = p3[1] - p1[1], vz = p3[2] - p1[2];
-  const double fx = uy * vz - uz * vy, fy = uz * vx - ux * vz, fz = ux * vy - uy * vx;
+  // doubled face areas: the three at p0 are |ab|, |bc|, |ca|; then the far one
   const double s = 0.5 * (std::sqrt(abx * abx + aby * aby + abz * abz) +
                           std::sqrt(bcx * bcx + bcy * bcy + bcz * bcz) +
-                          std::sqrt(cax * cax + cay * cay + caz * caz) +
-                          std::sqrt(fx * fx + fy * fy + fz * fz));
+                          std::sqrt(cax * cax + cay * cay + caz * caz) + far);
   const double denom = s * std::sqrt(nx * nx + ny * ny + nz * nz);
   if (denom <= 0.0) return 0.0;
   const double rho = 3.0 * d * d / denom;
   return std::min(rho, 1.0);
+}
+
+inline double radius_ratio_and_volume(const double* p0, const double* p1,
+                                      const double* p2, const double* p3, double& d) {
+  return radius_ratio_given_far(p0, p1, p2, p3, far_face_area(p1, p2, p3), d);
 }
 
 inline double corner_radius_ratio(const double* p0, const double* p1, const double* p2,
@@ -95,16 +108,23 @@ inline double longest_edge2(const double* p0, const double* p1, const double* p2
   return best;
 }
 
-inline double doubled_area(const double* a, const double* b, const double* c) {
+// Twice the area of triangle abc, squared, and its square root.
+inline double doubled_area2(const double* a, const double* b, const double* c) {
   const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
   const double wx = c[0] - a[0], wy = c[1] - a[1], wz = c[2] - a[2];
   const double cx = uy * wz - uz * wy, cy = uz * wx - ux * wz, cz = ux * wy - uy * wx;
-  return std::sqrt(cx * cx + cy * cy + cz * cz);
+  return cx * cx + cy * cy + cz * cz;
+}
+inline double doubled_area(const double* a, const double* b, const double* c) {
+  return std::sqrt(doubled_area2(a, b, c));
 }
 
-inline double edge_length(const double* a, const double* b) {
+inline double edge_length2(const double* a, const double* b) {
   const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
-  return std::sqrt(dx * dx + dy * dy + dz * dz);
+  return dx * dx + dy * dy + dz * dz;
+}
+inline double edge_length(const double* a, const double* b) {
+  return std::sqrt(edge_length2(a, b));
 }
 
 // Smallest sine of the six dihedral angles over that of the regular tet:
@@ -126,6 +146,30 @@ inline double corner_min_sine(const double* p0, const double* p1, const double* 
   best = std::min(best, v * edge_length(p0, p1) / (a2 * a3));
   best /= 2.0 * std::sqrt(2.0) / 3.0;
   return vol6 > 0 ? best : -best;
+}
+
+// Whether corner_min_sine(p0, p1, p2, p3) >= g, for the guards: for a positive
+// tet and g > 0 by squares, with no square root or division (the polish tests
+// every tet of a star at every accepted trial); the same answer but where the
+// two sides agree to round-off.  sin / K >= g with sin = 6V l_e / (a_i a_j)
+// (a: doubled face areas) is 36 V^2 l_e^2 >= g^2 K^2 a_i^2 a_j^2, K^2 = 8 / 9.
+inline bool min_sine_at_least(const double* p0, const double* p1, const double* p2,
+                              const double* p3, double g) {
+  const double vol6 = corner_volume6(p0, p1, p2, p3);
+  if (!(vol6 > 0.0) || !(g > 0.0)) return corner_min_sine(p0, p1, p2, p3) >= g;
+  const double a0 = doubled_area2(p1, p2, p3);
+  const double a1 = doubled_area2(p0, p2, p3);
+  const double a2 = doubled_area2(p0, p1, p3);
+  const double a3 = doubled_area2(p0, p1, p2);
+  if (a0 <= 0.0 || a1 <= 0.0 || a2 <= 0.0 || a3 <= 0.0) return false;  // 0 < g
+  const double v2 = vol6 * vol6;
+  const double t = g * g * (8.0 / 9.0);
+  return v2 * edge_length2(p2, p3) >= t * (a0 * a1) &&
+         v2 * edge_length2(p1, p3) >= t * (a0 * a2) &&
+         v2 * edge_length2(p1, p2) >= t * (a0 * a3) &&
+         v2 * edge_length2(p0, p3) >= t * (a1 * a2) &&
+         v2 * edge_length2(p0, p2) >= t * (a1 * a3) &&
+         v2 * edge_length2(p0, p1) >= t * (a2 * a3);
 }
 
 // 12 (3 V)^(2/3) / sum l^2, signed: negative when inverted.
