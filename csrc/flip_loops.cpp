@@ -48,8 +48,9 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
               int threads) {
   const index_t n = tets.n;
   cap = std::max(cap, n);
-  // every slot is written below, on all threads (the free list is read only
-  // below n_free: it needs no values)
+  // the input's slots are written below, on all threads; the spare ones and
+  // the free list are written before they are read (see FlipMesh::grow), so
+  // their pages stay untouched, and not resident, until a flip takes them
   m.slots.allocate(cap);
   m.lk.allocate(4 * cap);
   m.parent.allocate(cap);
@@ -59,13 +60,6 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
   m.cap = cap;
   m.n_used = n;
   m.n_free = 0;
-  parallel_for(n, cap, threads, [&](index_t i) {
-    m.slots[i] = Slot{{0, 0, 0, 0}, {-1, -1, -1, -1}};
-    for (int k = 0; k < 4; ++k) m.lock(i)[k] = false;
-    m.parent[i] = -1;
-    m.alive[i] = false;
-    m.kept[i] = false;
-  });
   parallel_for(0, n, threads, [&](index_t i) {
     for (int k = 0; k < 4; ++k) {
       m.tet(i)[k] = tets[i][k];
@@ -259,11 +253,12 @@ struct QualityState {
     if (q != q) q = quality_row(points, metric, m.tet(t));
     return q;
   }
-  void grow(index_t cap, index_t new_cap) {
-    cand.grow(cap, new_cap, false);
-    start.grow(cap, new_cap, false);
-    nxt.grow(cap, new_cap, false);
-    qual.grow(cap, new_cap, 0.0);
+  // like FlipMesh::grow: what lies past n_used is written before it is read
+  void grow(index_t n_used, index_t new_cap) {
+    cand.grow(n_used, new_cap);
+    start.grow(n_used, new_cap);
+    nxt.grow(n_used, new_cap);
+    qual.grow(n_used, new_cap);
   }
 };
 
@@ -293,9 +288,8 @@ void quality_pass(Points points, FlipMesh& m, QualityState& st,
   for (index_t t = 0; t < m.n_used && n_flips < opt.max_flips; ++t) {
     if (!(m.alive[t] && st.start[t])) continue;
     if (m.n_used + SLOTS_PER_VISIT >= m.cap) {
-      const index_t cap = m.cap;
       m.grow();
-      st.grow(cap, m.cap);
+      st.grow(m.n_used, m.cap);
     }
     for (int move = 0; move < 14; ++move) {
       if (!m.alive[t] || n_flips >= opt.max_flips) break;
@@ -452,12 +446,12 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
   // on a few hundred candidates that is a few thousand tets, not all)
   const bool by_sum = opt.objective == 1;
   const double unknown = std::numeric_limits<double>::quiet_NaN();
-  parallel_for(0, m.cap, threads, [&](index_t t) {
-    st.cand[t] = t < m0 && cand[t];
+  // (slots from m0 on are written when a flip takes them, before any read)
+  parallel_for(0, m0, threads, [&](index_t t) {
+    st.cand[t] = cand[t];
     st.start[t] = false;
     st.nxt[t] = false;
-    st.qual[t] = t < m0 && (by_sum || cand[t]) ? quality_row(points, opt.metric, m.tet(t))
-                                               : unknown;
+    st.qual[t] = by_sum || cand[t] ? quality_row(points, opt.metric, m.tet(t)) : unknown;
   });
   double floor = opt.floor;
   if (floor != floor && by_sum) {  // NaN: the input's minimum (only "sum" uses it)

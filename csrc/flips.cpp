@@ -13,12 +13,12 @@ namespace flip {
 
 void FlipMesh::grow() {
   const index_t new_cap = cap + cap / 2 + 64;
-  slots.grow(cap, new_cap, Slot{{0, 0, 0, 0}, {-1, -1, -1, -1}});
-  lk.grow(4 * cap, 4 * new_cap, false);
-  parent.grow(cap, new_cap, -1);
-  alive.grow(cap, new_cap, false);
-  kept.grow(cap, new_cap, false);
-  free.grow(cap, new_cap, 0);
+  slots.grow(n_used, new_cap);
+  lk.grow(4 * n_used, 4 * new_cap);
+  parent.grow(n_used, new_cap);
+  alive.grow(n_used, new_cap);
+  kept.grow(n_used, new_cap);
+  free.grow(n_free, new_cap);
   cap = new_cap;
 }
 

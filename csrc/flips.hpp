@@ -29,11 +29,11 @@ class Store {
   // n elements left uninitialised: the caller fills them (on all threads,
   // which also spreads the first-touch page faults)
   void allocate(index_t n) { p_.reset(big_alloc<T>(static_cast<std::size_t>(n))); }
-  // n >= `keep`: the first `keep` elements are kept, the rest set to `fill`
-  void grow(index_t keep, index_t n, T fill) {
+  // n >= `keep`: the first `keep` elements are kept, the rest left
+  // uninitialised (never touched, so never resident until a flip takes them)
+  void grow(index_t keep, index_t n) {
     std::unique_ptr<T[], BigFree> q(big_alloc<T>(static_cast<std::size_t>(n)));
     if (keep > 0) std::memcpy(q.get(), p_.get(), sizeof(T) * keep);
-    for (index_t i = keep; i < n; ++i) q[i] = fill;
     p_ = std::move(q);
   }
   T* data() const { return p_.get(); }
@@ -64,7 +64,8 @@ struct FlipMesh {
   index_t* tet(index_t t) const { return slots.data()[t].v; }
   index_t* nb(index_t t) const { return slots.data()[t].nb; }
   bool* lock(index_t t) const { return lk.data() + 4 * t; }
-  // 1.5 times the capacity plus 64, new slots dead and unlinked
+  // 1.5 times the capacity plus 64.  Slots from n_used on are uninitialised:
+  // every loop stops at n_used, and apply_flip writes all of a slot it takes.
   void grow();
 };
 

@@ -360,3 +360,56 @@ def test_kernels_reject_out_of_range_indices() -> None:
     bad[0, 0] = len(points)
     with pytest.raises(ValueError, match="tet index"):
         _core.flip_delaunay(points, bad, nbr * 0 - 1, locked, 100, 10, -1, np.inf, 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_capacity_never_changes_a_result(seed: int) -> None:
+    """Started with no spare slot, the kernels grow their storage (uninitialised
+    past the slots in use) many times over, and give the same mesh as with the
+    default spare: growing must keep every slot in use and touch nothing else."""
+    points, tets, locked = perturbed_cube(400, seed)
+    nbr = neighbours_by_sorting(tets)
+    lk = np.ascontiguousarray(locked)
+    runs = {}
+    for cap in (len(tets), rt._capacity(len(tets))):
+        delaunay = _core.flip_delaunay(
+            points,
+            tets,
+            nbr,
+            lk,
+            cap=cap,
+            max_flips=20 * len(tets),
+            guard=-1,
+            guard_floor=np.inf,
+            threads=2,
+        )
+        quality = [
+            _core.flip_quality(
+                points,
+                tets,
+                nbr,
+                lk,
+                cap=cap,
+                cand=np.ones(len(tets), bool),
+                metric=0,
+                objective=objective,
+                min_gain=1e-9,
+                floor=np.nan,
+                skip_above=np.inf,
+                max_passes=10,
+                max_flips=20 * len(tets),
+                guard=-1,
+                guard_floor=np.inf,
+                threads=2,
+            )
+            for objective in (0, 1)
+        ]
+        runs[cap] = [delaunay, *quality]
+    small, default = runs.values()
+    for a, b in zip(small, default, strict=True):
+        assert int(a[-1].sum()) > 0  # flips were made
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+    for result in small:
+        assert (volumes(points, result[0]) > 0).all()
+        np.testing.assert_array_equal(result[1], neighbours_by_sorting(result[0]))

@@ -232,3 +232,32 @@ def test_carried_qualities_block_edges() -> None:
         for threads in (1, 2):
             got = _core.carried_qualities(points, tets, 2, old, kept, survived, threads)
             assert got.tobytes() == want.tobytes(), (seed, threads)
+
+
+@pytest.mark.parametrize("measures", [False, True])
+def test_lean_snapshot_restores_the_neighbours(smoothed, measures: bool) -> None:
+    """A lean snapshot holds no neighbours: restoring it matches them again, as
+    the face matching of the saved tets gives them; its qualities come back only
+    if it kept them."""
+    base, moved = smoothed
+    state = State(base.points, base.tets, base.locked, base.neighbors, base.parent)
+    state.points = moved
+    rho = state.qualities("radius_ratio")
+    saved = state_module.lean_snapshot(state, measures=measures)
+    assert saved.neighbors.size == 0
+    tets, locked, parent = state.tets, state.locked, state.parent
+    state.flipped(
+        flip_to_delaunay(
+            state.points, state.tets, state.locked, neighbors=state.neighbors
+        )
+    )
+    assert not np.array_equal(state.tets, tets)
+    restore(state, saved)
+    assert state.tets is tets and state.locked is locked and state.parent is parent
+    np.testing.assert_array_equal(
+        state.neighbors, state_module.tet_neighbors(tets, len(state.points))
+    )
+    np.testing.assert_array_equal(state.neighbors, base.neighbors)
+    again = state.qualities("radius_ratio")
+    assert (again is rho) == measures  # kept, or measured afresh
+    assert again.tobytes() == rho.tobytes()

@@ -66,7 +66,15 @@ from .sizing import (
     size_report,
     tet_density,
 )
-from .state import MIN_SLACK, RunSetup, State, restore, run_setup, snapshot
+from .state import (
+    MIN_SLACK,
+    RunSetup,
+    State,
+    lean_snapshot,
+    restore,
+    run_setup,
+    snapshot,
+)
 
 # what a run returns lives in outcome; these names are also imported from here
 __all__ = [
@@ -417,6 +425,10 @@ def _improve(
         # the final phase starts from the best cycle: on boundary-dominated meshes
         # ODT + Delaunay can lower the mean, and the polish only climbs from there
         restore(state, best)
+        # the best cycle is now only a fallback, and the last cycle's arrays were
+        # for a roll-back within the cycles: hold one lean copy through the phase
+        # where memory peaks (1M tets: 60-140 MB less)
+        best = last_good = lean_snapshot(best)
         polish(state, q_movable, opts, in_min, enter=enter)
         if not final_ok(state, su.n_locked, su.n_flat, in_min):
             restore(state, best)

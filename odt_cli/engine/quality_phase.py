@@ -20,7 +20,7 @@ import numpy.typing as npt
 from .kernels import vertex_min
 from .optimize import optimize_vertices, smooth_mean_quality
 from .retriangulate import SINE_RHO_WEIGHT, flip_to_quality
-from .state import MIN_SLACK, State, restore, snapshot
+from .state import MIN_SLACK, State, lean_snapshot, restore, snapshot
 
 if TYPE_CHECKING:
     from .improve import ImproveOptions
@@ -180,7 +180,9 @@ def polish(
     flip_metric, opt_metric = QUALITY_CHOICES[opts.quality]
 
     def stage(run: Callable[[], object], mean_cost: float, floor: float = 1.0) -> bool:
-        saved = snapshot(state)
+        # undone seldom: the neighbours are matched again then, not held (the
+        # final phase is where memory peaks)
+        saved = lean_snapshot(state, measures=True)
         worst = float(state.qualities(opt_metric).min())
         rho = state.qualities("radius_ratio")
         # a state already below the input's worst tet may only climb
