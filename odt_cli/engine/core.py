@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 from types import ModuleType
 
 from odt_cli.errors import CoreMissingError
@@ -27,6 +28,15 @@ def load() -> ModuleType:
         from . import _core  # type: ignore[attr-defined]  # built by pip install
     except ImportError as err:
         py = f"{sys.version_info.major}.{sys.version_info.minor}"
+        root = Path(__file__).resolve().parents[2]
+        if (root / "csrc").is_dir() and (root / "pyproject.toml").is_file():
+            # odt_cli imported from a source checkout (the current folder comes
+            # first on sys.path), not from the installed package
+            raise CoreMissingError(
+                f"odt_cli was imported from its source folder {root}, where the "
+                "compiled core is not built; run from another folder to use the "
+                "installed odt, or build it here with tools/build_inplace.sh"
+            ) from None
         raise CoreMissingError(
             f"odt's compiled core is missing or was built for another Python "
             f"(this is Python {py}: {err}); reinstall with `pip install .` from "
