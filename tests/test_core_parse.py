@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from odt_cli import fastio
 from odt_cli.engine import core
+from odt_cli.fastio._text import _numbers
 
 _core = core.load()
 
@@ -94,9 +94,9 @@ def test_refused_tokens_go_to_numpy(text: bytes, ints: bool) -> None:
         with pytest.raises((ValueError, DeprecationWarning)):
             with warnings.catch_warnings():
                 warnings.simplefilter("error")
-                fastio._numbers(text, dtype)
+                _numbers(text, dtype)
     else:
-        np.testing.assert_array_equal(fastio._numbers(text, dtype), ref)
+        np.testing.assert_array_equal(_numbers(text, dtype), ref)
 
 
 @settings(max_examples=200, deadline=None)
