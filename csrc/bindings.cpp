@@ -164,6 +164,32 @@ bool all_below(const In<index_t, nb::ndim<1>>& v, index_t n) {
   return true;
 }
 
+// What greedy_colors reads, in range: each listed vertex's star within indices,
+// its tets among the tets, their corners among the n vertices.  O(the listed
+// stars), not O(every star): the fallback colours a few vertices of a 1M-tet
+// mesh each cycle, and a scan of all 4M entries cost more than its colouring.
+bool listed_stars_in_range(const In<index_t, nb::ndim<1>>& indptr,
+                           const In<index_t, nb::ndim<1>>& indices, const TetsIn& tets,
+                           const In<index_t, nb::ndim<1>>& vertex_idx, index_t n) {
+  const index_t* ip = indptr.data();
+  const index_t* ix = indices.data();
+  const index_t* t = tets.data();
+  const auto n_entries = static_cast<index_t>(indices.shape(0));
+  const auto m = static_cast<index_t>(tets.shape(0));
+  bool ok = true;
+  for (std::size_t i = 0; i < vertex_idx.shape(0); ++i) {
+    const index_t v = vertex_idx.data()[i];
+    const index_t lo = ip[v], hi = ip[v + 1];
+    if (!(0 <= lo && lo <= hi && hi <= n_entries)) return false;
+    for (index_t j = lo; j < hi; ++j) {
+      const index_t r = ix[j];
+      if (!(0 <= r && r < m)) return false;
+      for (int k = 0; k < 4; ++k) ok &= 0 <= t[4 * r + k] && t[4 * r + k] < n;
+    }
+  }
+  return ok;
+}
+
 void bind_stars(nb::module_& m) {
   m.def(
       "fill_stars",
@@ -192,10 +218,8 @@ void bind_stars(nb::module_& m) {
         require(static_cast<index_t>(indptr.shape(0)) == n + 1,
                 "greedy_colors: indptr needs n + 1 entries");
         require(all_below(vertex_idx, n), "greedy_colors: a vertex is out of range");
-        require(all_below(indices, static_cast<index_t>(tets.shape(0))),
-                "greedy_colors: a star's tet is out of range");
-        require(indptr.data()[n] <= static_cast<index_t>(indices.shape(0)),
-                "greedy_colors: indptr runs past the end of indices");
+        require(listed_stars_in_range(indptr, indices, tets, vertex_idx, n),
+                "greedy_colors: a listed vertex's star runs out of range");
         auto [out, view] = new_vec<index_t>(n);
         {
           nb::gil_scoped_release release;

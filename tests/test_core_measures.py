@@ -209,6 +209,26 @@ def test_greedy_colors_are_proper_and_greedy(order):
         assert colors[v] == min(set(range(len(taken) + 1)) - taken)
     with pytest.raises(ValueError):
         _core.greedy_colors(indptr, indices, tets, np.array([n]), n)
+    # what the listed stars read must be in range: a star's tet, a tet's corner,
+    # the star's slice of indices (stars of vertices not listed are not read)
+    v = int(vs[0])
+    star = slice(int(indptr[v]), int(indptr[v + 1]))
+    for damage in ("tet", "corner", "slice"):
+        ix, tt, ip = indices.copy(), tets.copy(), indptr.copy()
+        if damage == "tet":
+            ix[star.start] = len(tets)
+        elif damage == "corner":
+            tt[ix[star.start], 0] = n
+        else:
+            ip[v + 1 :] = len(ix) + 1
+        with pytest.raises(ValueError, match="out of range"):
+            _core.greedy_colors(ip, ix, tt, np.array([v]), n)
+    w = int(np.setdiff1d(np.arange(n), vs)[0]) if order != "all" else None
+    if w is not None:
+        ix = indices.copy()
+        ix[indptr[w]] = len(tets)  # an unlisted star: never read
+        rest = np.setdiff1d(vs, np.unique(tets[indices[indptr[w] : indptr[w + 1]]]))
+        _core.greedy_colors(indptr, ix, tets, rest[:5], n)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
