@@ -21,8 +21,11 @@ find_package(Threads REQUIRED)
 file(GLOB ODT_CORE_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/csrc/*.cpp")
 nanobind_add_module(_core NB_STATIC ${ODT_CORE_SOURCES})
 target_compile_options(_core PRIVATE
-  $<$<CXX_COMPILER_ID:GNU,Clang>:-O3 -Wall -Wextra -fno-math-errno -ffp-contract=off>)
-# no -ffast-math: the kernels must give the numba engine's results bit for bit
+  $<$<CXX_COMPILER_ID:GNU,Clang>:-O3 -Wall -Wextra -fno-math-errno -fno-trapping-math -ffp-contract=off>)
+# no -ffast-math: the kernels must give the numba engine's results bit for bit.
+# -fno-trapping-math only says no code traps on or reads the FP exception flags
+# (none does): loops with selects then vectorise, each lane the same IEEE
+# operations, so the same bits (the polish's trials, 12 % of its time).
 target_link_libraries(_core PRIVATE Threads::Threads)
 
 install(TARGETS _core LIBRARY DESTINATION odt_cli/engine)

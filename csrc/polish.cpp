@@ -109,10 +109,66 @@ double rho_total(const double* x, Points points, const index_t* link, index_t n,
   return total;
 }
 
+// The link triangles of a star, coordinates by component (a, b, c: 9 arrays of
+// n), for the trials' loop, which then runs over plain arrays the compiler can
+// vectorise.
+struct LinkCoords {
+  double* c[9];
+  void gather(Points points, const index_t* link, index_t n, double* buf) {
+    for (int r = 0; r < 9; ++r) c[r] = buf + r * n;
+    for (index_t j = 0; j < n; ++j) {
+      for (int v = 0; v < 3; ++v) {
+        const double* p = points[link[3 * j + v]];
+        c[3 * v][j] = p[0];
+        c[3 * v + 1][j] = p[1];
+        c[3 * v + 2][j] = p[2];
+      }
+    }
+  }
+};
+
+// q[j] = radius_ratio_given_far(x, a_j, b_j, c_j, far[j], d), -1 where d <= 0:
+// the same operations in the same order, lane by lane, so the same bits.
+void trial_rhos(const double* x, const LinkCoords& L, const double* __restrict far,
+                index_t n, double* __restrict q) {
+  const double* __restrict pax = L.c[0];
+  const double* __restrict pay = L.c[1];
+  const double* __restrict paz = L.c[2];
+  const double* __restrict pbx = L.c[3];
+  const double* __restrict pby = L.c[4];
+  const double* __restrict pbz = L.c[5];
+  const double* __restrict pcx = L.c[6];
+  const double* __restrict pcy = L.c[7];
+  const double* __restrict pcz = L.c[8];
+  const double x0 = x[0], x1 = x[1], x2 = x[2];
+  for (index_t j = 0; j < n; ++j) {
+    const double ax = pax[j] - x0, ay = pay[j] - x1, az = paz[j] - x2;
+    const double bx = pbx[j] - x0, by = pby[j] - x1, bz = pbz[j] - x2;
+    const double cx = pcx[j] - x0, cy = pcy[j] - x1, cz = pcz[j] - x2;
+    const double bcx = by * cz - bz * cy, bcy = bz * cx - bx * cz, bcz = bx * cy - by * cx;
+    const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
+    const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
+    const double d = ax * bcx + ay * bcy + az * bcz;
+    const double la = ax * ax + ay * ay + az * az;
+    const double lb = bx * bx + by * by + bz * bz;
+    const double lc = cx * cx + cy * cy + cz * cz;
+    const double nx = la * bcx + lb * cax + lc * abx;
+    const double ny = la * bcy + lb * cay + lc * aby;
+    const double nz = la * bcz + lb * caz + lc * abz;
+    const double s = 0.5 * (std::sqrt(abx * abx + aby * aby + abz * abz) +
+                            std::sqrt(bcx * bcx + bcy * bcy + bcz * bcz) +
+                            std::sqrt(cax * cax + cay * cay + caz * caz) + far[j]);
+    const double denom = s * std::sqrt(nx * nx + ny * ny + nz * nz);
+    const double rho = 3.0 * d * d / denom;
+    const double r = denom <= 0.0 ? 0.0 : (1.0 < rho ? 1.0 : rho);
+    q[j] = d <= 0.0 ? -1.0 : r;
+  }
+}
+
 // One vertex of the polish: the radius-ratio case of polish_mean, with the
 // analytic gradient (one pass per step instead of three) and the dihedral-sine
 // guard evaluated only for a step that passes the rest.  link and far are
-// scratch of at least 3 x and 1 x the star's size.
+// scratch of at least 3 x and 11 x the star's size.
 bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
                    const PolishParams& p, const Slide& slide, index_t* link,
                    double* far) {
@@ -135,11 +191,15 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     }
   }
   scale /= static_cast<double>(3 * n);
-  // the link triangles' doubled areas, fixed while v moves (every trial's rho)
+  // the link triangles' doubled areas, fixed while v moves (every trial's rho),
+  // and their corners by component
   for (index_t j = 0; j < n; ++j) {
     const index_t* l = link + 3 * j;
     far[j] = far_face_area(points[l[0]], points[l[1]], points[l[2]]);
   }
+  LinkCoords coords;
+  coords.gather(points, link, n, far + n);
+  double* q_trial = far + 10 * n;
   double x[3] = {pv[0], pv[1], pv[2]};
   double xt[3], g[3] = {0.0, 0.0, 0.0}, gt[3];
   // guard_limit = min(the star's smallest sine, guard_floor): the sine itself
@@ -181,15 +241,10 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     while (trial > 1e-4 * scale) {
       for (int c = 0; c < 3; ++c) xt[c] = x[c] + trial * g[c] / norm;
       double new_total = 0.0, new_worst = kInf;
-      for (index_t j = 0; j < n; ++j) {
-        const double* pa = points[link[3 * j]];
-        const double* pb = points[link[3 * j + 1]];
-        const double* pc = points[link[3 * j + 2]];
-        double d;
-        double q = radius_ratio_given_far(xt, pa, pb, pc, far[j], d);
-        if (d <= 0.0) q = -1.0;
-        new_total += q;
-        new_worst = std::min(new_worst, q);
+      trial_rhos(xt, coords, far, n, q_trial);
+      for (index_t j = 0; j < n; ++j) {  // in star order, as ever
+        new_total += q_trial[j];
+        new_worst = std::min(new_worst, q_trial[j]);
       }
       bool ok = new_total > total + 1e-12 && new_worst >= limit &&
                 within_cap(slide, v, xt);
@@ -242,7 +297,8 @@ index_t polish_rho(Points points, Tets tets, Stars stars, Classes classes,
         classes.class_ptr[c], classes.class_ptr[c + 1], threads,
         [&](index_t i) {
           index_t* link = thread_scratch<index_t>(3 * max_star);
-          double* far = thread_scratch<double>(max_star);
+          // far areas, 9 coordinate arrays and the trial's rhos: 11 per tet
+          double* far = thread_scratch<double>(11 * max_star);
           moved[static_cast<std::size_t>(i)] = polish_vertex(
               points, tets, stars, classes.class_idx[i], params, slide, link, far);
         },
