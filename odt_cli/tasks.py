@@ -339,6 +339,7 @@ def _stats_file(task: Task, sink: Sink | None) -> Outcome:
 
 
 def _improve_file(task: Task, sink: Sink | None) -> Outcome:
+    from .engine.core import settle_allocator
     from .engine.improve import bad_tets
     from .engine.improve import improve as run_improve
     from .engine.quality import cell_quality_arrays, kept_measures
@@ -355,6 +356,7 @@ def _improve_file(task: Task, sink: Sink | None) -> Outcome:
         raise UsageError(
             f"{task.dst}: is the input file; pass --overwrite to replace it"
         )
+    settle_allocator()  # steadier peak memory (see core.settle_allocator)
     track = Tracker(sink, STAGES["improve"])
     mesh, surface = _read_input(task, track)
     size_field = _size_field(task, mesh)  # a size file counts as reading

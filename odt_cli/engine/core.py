@@ -45,6 +45,30 @@ def load() -> ModuleType:
     return _core
 
 
+# glibc's mallopt parameter M_MMAP_THRESHOLD, and the value the CLI fixes it at
+_M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD = 32 << 20
+
+
+def settle_allocator() -> bool:
+    """Fix glibc's mmap threshold at 32 MB for the CLI's process; whether it took.
+
+    glibc raises the threshold as large blocks are freed (to 31 MB: a 1M-tet
+    mesh's tets), and its heap then keeps up to twice that free at the top: peak
+    memory of ``odt improve`` on 1M tets varied from 0.53 to 0.62 KB per tet
+    between identical runs.  Fixed, it was 0.54-0.56, at 5 % more time (median
+    of 5 runs each, alternated).  A library caller's process is left as it is;
+    elsewhere than glibc this does nothing.
+    """
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
+
+
 def available_cores() -> int:
     """The cores this process may run on (its CPU affinity), at least 1."""
     try:
