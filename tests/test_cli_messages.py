@@ -20,7 +20,7 @@ from odt_cli import cli
 from odt_cli.errors import CoreMissingError
 from odt_cli.io import write_mesh
 
-from .conftest import ROOT, carved_two_region
+from .conftest import carved_two_region
 from .independent import radius_ratio_by_solve
 from .test_pipelines import RING, voxel_surface
 
@@ -192,26 +192,19 @@ run()
 
 def test_source_folder_without_core_says_so(tmp_path):
     """Python run in a source checkout imports odt_cli from there: without a
-    built core, the one line says so and how to get the installed odt."""
-    import shutil
-    import subprocess
+    built core, the one line says so and how to get the installed odt; an
+    installed package without its core says to reinstall."""
+    from odt_cli.engine.core import missing_core_message
 
-    src = tmp_path / "checkout"
-    shutil.copytree(
-        ROOT / "odt_cli", src / "odt_cli", ignore=shutil.ignore_patterns("*.so")
-    )
-    (src / "csrc").mkdir()
-    (src / "pyproject.toml").write_text("[project]\nname = 'odt'\n")
-    code = (
-        "from odt_cli.engine import core\n"
-        "try:\n    core.load()\n"
-        "except Exception as err:\n    print(type(err).__name__, err)\n"
-    )
-    proc = subprocess.run(
-        [sys.executable, "-c", code], cwd=src, capture_output=True, text=True,
-        timeout=120,
-    )  # fmt: skip
-    assert proc.stdout.startswith("CoreMissingError odt_cli was imported from its "
-                                  f"source folder {src.resolve()}")  # fmt: skip
-    assert "tools/build_inplace.sh" in proc.stdout
-    assert len(proc.stdout.strip().splitlines()) == 1
+    err = ImportError("cannot import name '_core'")
+    checkout = tmp_path / "checkout"
+    (checkout / "odt_cli" / "engine").mkdir(parents=True)
+    (checkout / "csrc").mkdir()
+    (checkout / "pyproject.toml").write_text("[project]\nname = 'odt'\n")
+    line = missing_core_message(err, checkout / "odt_cli" / "engine")
+    assert line.startswith(f"odt_cli was imported from its source folder {checkout}")
+    assert "tools/build_inplace.sh" in line and "\n" not in line
+    site = tmp_path / "site-packages"
+    (site / "odt_cli" / "engine").mkdir(parents=True)
+    line = missing_core_message(err, site / "odt_cli" / "engine")
+    assert line.startswith("odt's compiled core is missing") and "pip install ." in line

@@ -27,22 +27,29 @@ def load() -> ModuleType:
     try:
         from . import _core  # type: ignore[attr-defined]  # built by pip install
     except ImportError as err:
-        py = f"{sys.version_info.major}.{sys.version_info.minor}"
-        root = Path(__file__).resolve().parents[2]
-        if (root / "csrc").is_dir() and (root / "pyproject.toml").is_file():
-            # odt_cli imported from a source checkout (the current folder comes
-            # first on sys.path), not from the installed package
-            raise CoreMissingError(
-                f"odt_cli was imported from its source folder {root}, where the "
-                "compiled core is not built; run from another folder to use the "
-                "installed odt, or build it here with tools/build_inplace.sh"
-            ) from None
         raise CoreMissingError(
-            f"odt's compiled core is missing or was built for another Python "
-            f"(this is Python {py}: {err}); reinstall with `pip install .` from "
-            "odt's source folder, which needs a C++17 compiler (g++ or clang++)"
+            missing_core_message(err, Path(__file__).resolve().parent)
         ) from None
     return _core
+
+
+def missing_core_message(err: ImportError, engine_dir: Path) -> str:
+    """The one line for a core that does not import from ``engine_dir``."""
+    root = engine_dir.parents[1]
+    if (root / "csrc").is_dir() and (root / "pyproject.toml").is_file():
+        # odt_cli imported from a source checkout (the current folder comes
+        # first on sys.path), not from the installed package
+        return (
+            f"odt_cli was imported from its source folder {root}, where the "
+            "compiled core is not built; run from another folder to use the "
+            "installed odt, or build it here with tools/build_inplace.sh"
+        )
+    py = f"{sys.version_info.major}.{sys.version_info.minor}"
+    return (
+        f"odt's compiled core is missing or was built for another Python "
+        f"(this is Python {py}: {err}); reinstall with `pip install .` from "
+        "odt's source folder, which needs a C++17 compiler (g++ or clang++)"
+    )
 
 
 # glibc's mallopt parameter M_MMAP_THRESHOLD, and the value the CLI fixes it at
