@@ -110,68 +110,48 @@ double rho_total(const double* x, Points points, const index_t* link, index_t n,
 }
 
 // The link triangles of a star, coordinates by component (a, b, c: 9 arrays of
-// n), for the trials' loop, which then runs over plain arrays the compiler can
-// vectorise.
+// n), and their doubled areas (fixed while the vertex moves), for the trials'
+// loop, which then runs over plain arrays the compiler can vectorise.
 struct LinkCoords {
   double* c[9];
+  double* far;
+  // buf: 10 n doubles
   void gather(Points points, const index_t* link, index_t n, double* buf) {
     for (int r = 0; r < 9; ++r) c[r] = buf + r * n;
+    far = buf + 9 * n;
     for (index_t j = 0; j < n; ++j) {
+      const double* p[3];
       for (int v = 0; v < 3; ++v) {
-        const double* p = points[link[3 * j + v]];
-        c[3 * v][j] = p[0];
-        c[3 * v + 1][j] = p[1];
-        c[3 * v + 2][j] = p[2];
+        p[v] = points[link[3 * j + v]];
+        c[3 * v][j] = p[v][0];
+        c[3 * v + 1][j] = p[v][1];
+        c[3 * v + 2][j] = p[v][2];
       }
+      far[j] = far_face_area(p[0], p[1], p[2]);
     }
   }
 };
 
-// q[j] = radius_ratio_given_far(x, a_j, b_j, c_j, far[j], d), -1 where d <= 0:
-// the same operations in the same order, lane by lane, so the same bits.
-void trial_rhos(const double* x, const LinkCoords& L, const double* __restrict far,
-                index_t n, double* __restrict q) {
-  const double* __restrict pax = L.c[0];
-  const double* __restrict pay = L.c[1];
-  const double* __restrict paz = L.c[2];
-  const double* __restrict pbx = L.c[3];
-  const double* __restrict pby = L.c[4];
-  const double* __restrict pbz = L.c[5];
-  const double* __restrict pcx = L.c[6];
-  const double* __restrict pcy = L.c[7];
-  const double* __restrict pcz = L.c[8];
-  const double x0 = x[0], x1 = x[1], x2 = x[2];
+// q[j]: the radius ratio of (x, a_j, b_j, c_j), -1 where it is inverted or flat
+// (radius_ratio_given_far over the gathered link, lane by lane the same bits).
+void trial_rhos(const double* x, const LinkCoords& L, index_t n, double* __restrict q) {
   for (index_t j = 0; j < n; ++j) {
-    const double ax = pax[j] - x0, ay = pay[j] - x1, az = paz[j] - x2;
-    const double bx = pbx[j] - x0, by = pby[j] - x1, bz = pbz[j] - x2;
-    const double cx = pcx[j] - x0, cy = pcy[j] - x1, cz = pcz[j] - x2;
-    const double bcx = by * cz - bz * cy, bcy = bz * cx - bx * cz, bcz = bx * cy - by * cx;
-    const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
-    const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
-    const double d = ax * bcx + ay * bcy + az * bcz;
-    const double la = ax * ax + ay * ay + az * az;
-    const double lb = bx * bx + by * by + bz * bz;
-    const double lc = cx * cx + cy * cy + cz * cz;
-    const double nx = la * bcx + lb * cax + lc * abx;
-    const double ny = la * bcy + lb * cay + lc * aby;
-    const double nz = la * bcz + lb * caz + lc * abz;
-    const double s = 0.5 * (std::sqrt(abx * abx + aby * aby + abz * abz) +
-                            std::sqrt(bcx * bcx + bcy * bcy + bcz * bcz) +
-                            std::sqrt(cax * cax + cay * cay + caz * caz) + far[j]);
-    const double denom = s * std::sqrt(nx * nx + ny * ny + nz * nz);
-    const double rho = 3.0 * d * d / denom;
-    const double r = denom <= 0.0 ? 0.0 : (1.0 < rho ? 1.0 : rho);
+    const double a[3] = {L.c[0][j], L.c[1][j], L.c[2][j]};
+    const double b[3] = {L.c[3][j], L.c[4][j], L.c[5][j]};
+    const double c[3] = {L.c[6][j], L.c[7][j], L.c[8][j]};
+    double d;
+    const double r = radius_ratio_given_far(x, a, b, c, L.far[j], d);
     q[j] = d <= 0.0 ? -1.0 : r;
   }
 }
 
 // One vertex of the polish: the radius-ratio case of polish_mean, with the
 // analytic gradient (one pass per step instead of three) and the dihedral-sine
-// guard evaluated only for a step that passes the rest.  link and far are
+// guard evaluated only for a step that passes the rest.  link and work are
 // scratch of at least 3 x and 11 x the star's size.
 bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
                    const PolishParams& p, const Slide& slide, index_t* link,
-                   double* far) {
+                   double* work) {
   const index_t start = stars.indptr[v];
   const index_t n = stars.indptr[v + 1] - start;
   if (n == 0) return false;
@@ -191,15 +171,9 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     }
   }
   scale /= static_cast<double>(3 * n);
-  // the link triangles' doubled areas, fixed while v moves (every trial's rho),
-  // and their corners by component
-  for (index_t j = 0; j < n; ++j) {
-    const index_t* l = link + 3 * j;
-    far[j] = far_face_area(points[l[0]], points[l[1]], points[l[2]]);
-  }
-  LinkCoords coords;
-  coords.gather(points, link, n, far + n);
-  double* q_trial = far + 10 * n;
+  LinkCoords coords;  // every trial's radius ratios read these
+  coords.gather(points, link, n, work);
+  double* q_trial = work + 10 * n;
   double x[3] = {pv[0], pv[1], pv[2]};
   double xt[3], g[3] = {0.0, 0.0, 0.0}, gt[3];
   // guard_limit = min(the star's smallest sine, guard_floor): the sine itself
@@ -241,7 +215,7 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     while (trial > 1e-4 * scale) {
       for (int c = 0; c < 3; ++c) xt[c] = x[c] + trial * g[c] / norm;
       double new_total = 0.0, new_worst = kInf;
-      trial_rhos(xt, coords, far, n, q_trial);
+      trial_rhos(xt, coords, n, q_trial);
       for (index_t j = 0; j < n; ++j) {  // in star order, as ever
         new_total += q_trial[j];
         new_worst = std::min(new_worst, q_trial[j]);
@@ -297,10 +271,10 @@ index_t polish_rho(Points points, Tets tets, Stars stars, Classes classes,
         classes.class_ptr[c], classes.class_ptr[c + 1], threads,
         [&](index_t i) {
           index_t* link = thread_scratch<index_t>(3 * max_star);
-          // far areas, 9 coordinate arrays and the trial's rhos: 11 per tet
-          double* far = thread_scratch<double>(11 * max_star);
+          // the gathered link (10 per tet) and a trial's radius ratios
+          double* work = thread_scratch<double>(11 * max_star);
           moved[static_cast<std::size_t>(i)] = polish_vertex(
-              points, tets, stars, classes.class_idx[i], params, slide, link, far);
+              points, tets, stars, classes.class_idx[i], params, slide, link, work);
         },
         kVerticesPerThread);
   }

@@ -61,9 +61,10 @@ inline double radius_ratio_given_far(const double* p0, const double* p1,
                           std::sqrt(bcx * bcx + bcy * bcy + bcz * bcz) +
                           std::sqrt(cax * cax + cay * cay + caz * caz) + far);
   const double denom = s * std::sqrt(nx * nx + ny * ny + nz * nz);
-  if (denom <= 0.0) return 0.0;
   const double rho = 3.0 * d * d / denom;
-  return std::min(rho, 1.0);
+  // a select, not an early return: a loop over tets calling this vectorises
+  // (the polish's trials; -fno-trapping-math lets the division run regardless)
+  return denom <= 0.0 ? 0.0 : std::min(rho, 1.0);
 }
 
 inline double radius_ratio_and_volume(const double* p0, const double* p1,
