@@ -22,10 +22,6 @@ namespace flip {
 template <typename T>
 class Store {
  public:
-  void assign(index_t n, T fill) {
-    allocate(n);
-    for (index_t i = 0; i < n; ++i) p_[i] = fill;
-  }
   // n elements left uninitialised: the caller fills them (on all threads,
   // which also spreads the first-touch page faults)
   void allocate(index_t n) { p_.reset(big_alloc<T>(static_cast<std::size_t>(n))); }

@@ -18,6 +18,8 @@ namespace {
 // Local face k omits vertex k (topology.TET_FACES; the order of its three
 // vertices does not matter here).
 constexpr int FACE[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
+// The six edges by their local ends.
+constexpr int ENDS[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
 
 // Runs body(0) .. body(blocks - 1) each on its own thread (the calling one
 // takes block 0): for the few heavy, fixed blocks of a counting sort, which
@@ -36,72 +38,103 @@ inline void sort3(index_t& a, index_t& b, index_t& c) {
   if (a > b) std::swap(a, b);
 }
 
+// A counting sort of the items of m tets into n buckets, in parallel over W
+// fixed blocks of tets: block w counts its items per bucket, the counts become
+// each block's cursors, block w places its items, so every bucket lists them
+// in tet order (and a tet's in its own order) for any thread count.
+class TetBuckets {
+ public:
+  // count(w, t, add): add(bucket, k) for tet t's k items in that bucket (w:
+  // its block); start (n + 1 entries) gets each bucket's first position.
+  template <typename Count>
+  TetBuckets(index_t m, index_t n, int threads, index_t* start, Count count)
+      : m_(m),
+        W_(std::max<index_t>(1, std::min<index_t>(threads, m / 65536))),
+        chunk_((m + W_ - 1) / W_),
+        cursor_(static_cast<std::size_t>(W_)) {
+    const auto un = static_cast<std::size_t>(n);
+    each_block(W_, [&](index_t w) {
+      auto& c = cursor_[static_cast<std::size_t>(w)];
+      c.assign(un, 0);
+      auto add = [&c](index_t bucket, index_t k) {
+        c[static_cast<std::size_t>(bucket)] += k;
+      };
+      for (index_t t = w * chunk_; t < std::min(m_, (w + 1) * chunk_); ++t)
+        count(w, t, add);
+    });
+    start[0] = 0;
+    for (std::size_t v = 0; v < un; ++v) {
+      index_t at = start[v];
+      for (auto& c : cursor_) {
+        const index_t k = c[v];
+        c[v] = at;
+        at += k;
+      }
+      start[v + 1] = at;
+    }
+  }
+  // place(t, next): next(bucket) is the position of tet t's next item there,
+  // in the order count added them
+  template <typename Place>
+  void place(Place place) {
+    each_block(W_, [&](index_t w) {
+      auto& c = cursor_[static_cast<std::size_t>(w)];
+      auto next = [&c](index_t bucket) { return c[static_cast<std::size_t>(bucket)]++; };
+      for (index_t t = w * chunk_; t < std::min(m_, (w + 1) * chunk_); ++t)
+        place(t, next);
+    });
+    cursor_.clear();
+    cursor_.shrink_to_fit();
+  }
+  index_t blocks() const { return W_; }
+
+ private:
+  index_t m_, W_, chunk_;
+  std::vector<std::vector<index_t>> cursor_;
+};
+
 }  // namespace
 
 int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
   const index_t m = tets.n;
   const auto un = static_cast<std::size_t>(n);
-  // A counting sort of the 4 m face uses by their smallest vertex, in parallel
-  // over W fixed blocks of tets: block w counts its faces per vertex, the
-  // counts become each block's slots, block w fills them, so every bucket
-  // lists its faces in increasing face number 4 t + k.  (The face that omits a
-  // tet's smallest vertex starts at the second smallest, the others at the
-  // smallest.)
-  const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
-  const index_t chunk = (m + W - 1) / W;
-  std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
-  std::vector<int> repeated(static_cast<std::size_t>(W), 0);
-  each_block(W, [&](index_t w) {
-    auto& count = slot[static_cast<std::size_t>(w)];
-    count.assign(un, 0);
-    int rep = 0;
-    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
-      const index_t* q = tets[t];
-      int lo = 0;
-      for (int k = 1; k < 4; ++k)
-        if (q[k] < q[lo]) lo = k;
-      index_t second = -1;
-      for (int k = 0; k < 4; ++k)
-        if (k != lo && (second < 0 || q[k] < second)) second = q[k];
-      rep |= q[0] == q[1] || q[0] == q[2] || q[0] == q[3] || q[1] == q[2] ||
-             q[1] == q[3] || q[2] == q[3];
-      count[static_cast<std::size_t>(q[lo])] += 3;
-      count[static_cast<std::size_t>(second)] += 1;
-    }
-    repeated[static_cast<std::size_t>(w)] = rep;
-  });
+  // A counting sort of the 4 m face uses by their smallest vertex, so every
+  // bucket lists its faces in increasing face number 4 t + k.  (The face that
+  // omits a tet's smallest vertex starts at the second smallest, the others at
+  // the smallest.)
   std::vector<index_t> start(un + 1, 0);
+  std::vector<int> repeated(static_cast<std::size_t>(std::max(threads, 1)), 0);
+  TetBuckets buckets(m, n, threads, start.data(), [&](index_t w, index_t t, auto add) {
+    const index_t* q = tets[t];
+    int lo = 0;
+    for (int k = 1; k < 4; ++k)
+      if (q[k] < q[lo]) lo = k;
+    index_t second = -1;
+    for (int k = 0; k < 4; ++k)
+      if (k != lo && (second < 0 || q[k] < second)) second = q[k];
+    repeated[static_cast<std::size_t>(w)] |= q[0] == q[1] || q[0] == q[2] ||
+                                             q[0] == q[3] || q[1] == q[2] ||
+                                             q[1] == q[3] || q[2] == q[3];
+    add(q[lo], 3);
+    add(second, 1);
+  });
   index_t widest = 0;
-  for (std::size_t v = 0; v < un; ++v) {
-    index_t at = start[v];
-    for (auto& count : slot) {
-      const index_t c = count[v];
-      count[v] = at;
-      at += c;
-    }
-    start[v + 1] = at;
-    widest = std::max(widest, at - start[v]);
-  }
+  for (std::size_t v = 0; v < un; ++v) widest = std::max(widest, start[v + 1] - start[v]);
   // per use: the face's two larger vertices as b n + c, and its number
   // (not value-initialised: every slot is written below)
   const auto uses = static_cast<std::size_t>(4 * m);
   std::unique_ptr<std::uint64_t[]> key(new std::uint64_t[uses]);
   std::unique_ptr<std::uint32_t[]> face(new std::uint32_t[uses]);
-  each_block(W, [&](index_t w) {
-    auto& fill = slot[static_cast<std::size_t>(w)];
-    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
-      const index_t* q = tets[t];
-      for (int k = 0; k < 4; ++k) {
-        index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
-        sort3(a, b, c);
-        const auto at = static_cast<std::size_t>(fill[static_cast<std::size_t>(a)]++);
-        key[at] = static_cast<std::uint64_t>(b * n + c);
-        face[at] = static_cast<std::uint32_t>(4 * t + k);
-      }
+  buckets.place([&](index_t t, auto next) {
+    const index_t* q = tets[t];
+    for (int k = 0; k < 4; ++k) {
+      index_t a = q[FACE[k][0]], b = q[FACE[k][1]], c = q[FACE[k][2]];
+      sort3(a, b, c);
+      const auto at = static_cast<std::size_t>(next(a));
+      key[at] = static_cast<std::uint64_t>(b * n + c);
+      face[at] = static_cast<std::uint32_t>(4 * t + k);
     }
   });
-  slot.clear();
-  slot.shrink_to_fit();
   // Each bucket's equal faces met through a small open-addressing table, in
   // the bucket's (face) order: no sort, and the same for any thread count.
   // A face's first use is -1 until a second pairs with it; a third or later
@@ -169,76 +202,35 @@ int match_faces(Tets tets, index_t n, Tets neighbors, int threads) {
 void vertex_stars(Tets tets, index_t n, Vec<index_t> indptr, Vec<index_t> indices,
                   int threads) {
   const index_t m = tets.n;
-  const auto un = static_cast<std::size_t>(n);
-  // the counting sort of fill_stars by W fixed blocks of tets: each star lists
-  // its tets in increasing order for any thread count
-  const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
-  const index_t chunk = (m + W - 1) / W;
-  std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
-  each_block(W, [&](index_t w) {
-    auto& count = slot[static_cast<std::size_t>(w)];
-    count.assign(un, 0);
-    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
-      for (int k = 0; k < 4; ++k) ++count[static_cast<std::size_t>(tets[t][k])];
+  // the counting sort of fill_stars: each star lists its tets in increasing
+  // order for any thread count
+  TetBuckets buckets(m, n, threads, indptr.data, [&](index_t, index_t t, auto add) {
+    for (int k = 0; k < 4; ++k) add(tets[t][k], 1);
   });
-  indptr[0] = 0;
-  for (std::size_t v = 0; v < un; ++v) {
-    index_t at = indptr[static_cast<index_t>(v)];
-    for (auto& count : slot) {
-      const index_t c = count[v];
-      count[v] = at;
-      at += c;
-    }
-    indptr[static_cast<index_t>(v) + 1] = at;
-  }
-  each_block(W, [&](index_t w) {
-    auto& fill = slot[static_cast<std::size_t>(w)];
-    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
-      for (int k = 0; k < 4; ++k)
-        indices[fill[static_cast<std::size_t>(tets[t][k])]++] = t;
+  buckets.place([&](index_t t, auto next) {
+    for (int k = 0; k < 4; ++k) indices[next(tets[t][k])] = t;
   });
 }
 
 std::vector<index_t> unique_edges(Tets tets, index_t n, int threads) {
-  static constexpr int ENDS[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
   const index_t m = tets.n;
   const auto un = static_cast<std::size_t>(n);
   // the higher end of the 6 m edge uses, bucketed by the lower by a counting
-  // sort over W fixed blocks of tets (as match_faces)
-  const index_t W = std::max<index_t>(1, std::min<index_t>(threads, m / 65536));
-  const index_t chunk = (m + W - 1) / W;
-  std::vector<std::vector<index_t>> slot(static_cast<std::size_t>(W));
-  each_block(W, [&](index_t w) {
-    auto& count = slot[static_cast<std::size_t>(w)];
-    count.assign(un, 0);
-    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t)
-      for (const auto& e : ENDS)
-        ++count[static_cast<std::size_t>(std::min(tets[t][e[0]], tets[t][e[1]]))];
-  });
+  // sort (as match_faces)
   std::vector<index_t> start(un + 1, 0);
-  for (std::size_t v = 0; v < un; ++v) {
-    index_t at = start[v];
-    for (auto& count : slot) {
-      const index_t c = count[v];
-      count[v] = at;
-      at += c;
-    }
-    start[v + 1] = at;
-  }
+  TetBuckets buckets(m, n, threads, start.data(), [&](index_t, index_t t, auto add) {
+    for (const auto& e : ENDS) add(std::min(tets[t][e[0]], tets[t][e[1]]), 1);
+  });
   // 32-bit vertex numbers (n < 2^32): half the memory traffic of the buckets
   const auto ends = static_cast<std::size_t>(6 * m);
   std::unique_ptr<std::uint32_t[]> hi(new std::uint32_t[ends]);
-  each_block(W, [&](index_t w) {
-    auto& fill = slot[static_cast<std::size_t>(w)];
-    for (index_t t = w * chunk; t < std::min(m, (w + 1) * chunk); ++t) {
-      for (const auto& e : ENDS) {
-        const index_t a = tets[t][e[0]], b = tets[t][e[1]];
-        hi[static_cast<std::size_t>(fill[static_cast<std::size_t>(std::min(a, b))]++)] =
-            static_cast<std::uint32_t>(std::max(a, b));
-      }
+  buckets.place([&](index_t t, auto next) {
+    for (const auto& e : ENDS) {
+      const index_t a = tets[t][e[0]], b = tets[t][e[1]];
+      hi[static_cast<std::size_t>(next(std::min(a, b)))] =
+          static_cast<std::uint32_t>(std::max(a, b));
     }
   });
-  slot.clear();
   // each bucket deduplicated (a stamp per vertex, one array per block of
   // buckets) and sorted in place; unique[v] = how many it keeps
   std::vector<index_t> unique(un + 1, 0);
