@@ -63,9 +63,10 @@ def settle_allocator() -> bool:
     glibc raises the threshold as large blocks are freed (to 31 MB: a 1M-tet
     mesh's tets), and its heap then keeps up to twice that free at the top: peak
     memory of ``odt improve`` on 1M tets varied from 0.53 to 0.62 KB per tet
-    between identical runs.  Fixed, it was 0.54-0.56, at 5 % more time (median
-    of 5 runs each, alternated).  A library caller's process is left as it is;
-    elsewhere than glibc this does nothing.
+    between identical runs.  Fixed from the environment before start-up it was
+    0.54-0.56, at 5 % more time (median of 5 runs each, alternated); set by
+    this call, after the imports, 0.53-0.58 (4 runs).  A library caller's
+    process is left as it is; elsewhere than glibc this does nothing.
     """
     try:
         import ctypes
