@@ -38,8 +38,19 @@ index_t violating_apex(Points points, const FlipMesh& m, index_t t, int k, index
   const index_t e = opposite_apex(m, t, k, o);
   if (e < 0) return -1;
   const index_t* q = m.tet(t);
-  const double ins = insphere_scaled(points, q[0], q[1], q[2], q[3], e);
-  return ins > INSPHERE_EPS ? e : -1;
+  return inside_sphere(points, q[0], q[1], q[2], q[3], e) ? e : -1;
+}
+
+// How many tets ahead a whole-mesh scan asks for the neighbours' slots: the
+// scans wait on those reads (a neighbour is often hundreds of slots away), and
+// a prefetch changes no value.
+constexpr index_t SCAN_AHEAD = 16;
+
+void prefetch_neighbours(const FlipMesh& m, index_t t) {
+  for (int k = 0; k < 4; ++k) {
+    const index_t o = m.nb(t)[k];
+    if (o > t) __builtin_prefetch(m.tet(o));
+  }
 }
 
 }  // namespace
@@ -99,6 +110,7 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
   std::unique_ptr<unsigned char[], BigFree> violating(
       big_alloc<unsigned char>(static_cast<std::size_t>(4 * m0)));
   parallel_for(0, m0, threads, [&](index_t t) {
+    if (t + SCAN_AHEAD < m0) prefetch_neighbours(m, t + SCAN_AHEAD);
     for (int k = 0; k < 4; ++k) {
       const index_t o = m.nb(t)[k];
       violating[4 * t + k] =

@@ -66,10 +66,14 @@ inline double orient_scaled(Points points, index_t a, index_t b, index_t c,
   return det / (l2 * std::sqrt(l2));
 }
 
-// > 0 when e is inside the circumsphere of positive abcd: the lifted 4x4
-// determinant (rows p - e, |p - e|^2) of Shewchuk's insphere, sign-adjusted for
-// det(b - a, c - a, d - a) > 0, over L^5 (L the largest distance from e).
-inline double insphere_scaled(Points points, index_t a, index_t b, index_t c,
+// The lifted 4x4 determinant (rows p - e, |p - e|^2) of Shewchuk's insphere,
+// negated (> 0 when e is inside the circumsphere of positive abcd), and L^2 (L
+// the largest distance from e to a, b, c, d).
+struct Lifted {
+  double det;  // -Shewchuk's insphere
+  double l2;
+};
+inline Lifted insphere_lifted(Points points, index_t a, index_t b, index_t c,
                               index_t d, index_t e) {
   const double* pa = points[a];
   const double* pb = points[b];
@@ -96,9 +100,29 @@ inline double insphere_scaled(Points points, index_t a, index_t b, index_t c,
   const double dlift = dex * dex + dey * dey + dez * dez;
   const double det = (dlift * abc - clift * dab) + (blift * cda - alift * bcd);
   const double l2 = std::max(std::max(alift, blift), std::max(clift, dlift));
-  if (l2 == 0.0) return 0.0;
   // Shewchuk's insphere is positive inside for the opposite orientation
-  return -det / (l2 * l2 * std::sqrt(l2));
+  return {-det, l2};
+}
+
+// > 0 when e is inside the circumsphere of positive abcd: insphere_lifted's
+// determinant over L^5, 0 when L = 0.
+inline double insphere_scaled(Points points, index_t a, index_t b, index_t c,
+                              index_t d, index_t e) {
+  const Lifted s = insphere_lifted(points, a, b, c, d, e);
+  if (s.l2 == 0.0) return 0.0;
+  return s.det / (s.l2 * s.l2 * std::sqrt(s.l2));
+}
+
+// insphere_scaled(...) > INSPHERE_EPS, without the root and the division where
+// the determinant's sign decides: a quotient by a positive L^5 has the sign of
+// the determinant, so with INSPHERE_EPS >= 0 a determinant that is not > 0
+// (NaN included) can never pass; the others are compared as before.
+static_assert(INSPHERE_EPS >= 0.0, "the shortcut needs a non-negative tolerance");
+inline bool inside_sphere(Points points, index_t a, index_t b, index_t c, index_t d,
+                          index_t e) {
+  const Lifted s = insphere_lifted(points, a, b, c, d, e);
+  if (!(s.det > 0.0) || s.l2 == 0.0) return false;
+  return s.det / (s.l2 * s.l2 * std::sqrt(s.l2)) > INSPHERE_EPS;
 }
 
 // Signed quality of (p0, p1, p2, p3) by FlipMetric: with a, b, c the edges from
