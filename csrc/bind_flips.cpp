@@ -1,7 +1,7 @@
 // Bindings of the flip drivers (flip_loops.cpp, flips.cpp, removal.cpp) and
 // their predicates for the tests: the inputs checked (shapes, index ranges),
-// the mesh copied into flip slots and the loops run with the GIL released, the
-// result compacted into new numpy arrays.  Registered by bindings.cpp's
+// the flip slots set up on the input arrays and the loops run with the GIL
+// released, the result compacted into new numpy arrays.  Registered by bindings.cpp's
 // NB_MODULE.
 #include <cmath>
 #include <vector>
@@ -19,29 +19,26 @@ namespace {
 
 using LockedIn = In<bool, nb::shape<-1, 4>>;
 
-// The flip drivers' inputs, checked: shapes, and indices in range (the kernels
-// follow them without further checks).
-void flip_check(const PointsIn& points, const TetsIn& tets, const TetsIn& nbr,
-                const LockedIn& locked, int guard) {
+// The flip drivers' inputs that can be checked before the mesh is set up.
+void flip_shapes(const TetsIn& tets, const TetsIn& nbr, const LockedIn& locked) {
   require(nbr.shape(0) == tets.shape(0) && locked.shape(0) == tets.shape(0),
           "flips: neighbors and locked need one row per tet");
-  const index_t n = static_cast<index_t>(points.shape(0));
-  const index_t m = static_cast<index_t>(tets.shape(0));
-  bool tets_ok = true, nbr_ok = true;
-  for (index_t i = 0; i < 4 * m; ++i) {
-    tets_ok &= 0 <= tets.data()[i] && tets.data()[i] < n;
-    nbr_ok &= -1 <= nbr.data()[i] && nbr.data()[i] < m;
-  }
-  require(tets_ok, "flips: tet index out of range");
-  require(nbr_ok, "flips: neighbor out of range");
-  require(-1 <= guard && guard < 4, "flips: guard must be -1..3");
 }
 
-// Copy the mesh into flip slots (the GIL released).
-void flip_start(odt::flip::FlipMesh& mesh, const TetsIn& tets, const TetsIn& nbr,
-                const LockedIn& locked, index_t cap, int threads) {
-  odt::flip::allocate(mesh, tets_view(tets), tets_view(nbr), locked.data(), cap,
-                      threads);
+// Set the mesh up on the input (the GIL released), checking its indices on the
+// way (the kernels follow them without further checks), and the guard.
+void flip_start(odt::flip::FlipMesh& mesh, const PointsIn& points, const TetsIn& tets,
+                const TetsIn& nbr, const LockedIn& locked, index_t cap, int guard,
+                int threads) {
+  int status;
+  {
+    nb::gil_scoped_release release;
+    status = odt::flip::allocate(mesh, tets_view(tets), tets_view(nbr), locked.data(),
+                                 static_cast<index_t>(points.shape(0)), cap, threads);
+  }
+  require(status != 1, "flips: tet index out of range");
+  require(status != 2, "flips: neighbor out of range");
+  require(-1 <= guard && guard < 4, "flips: guard must be -1..3");
 }
 
 // (tets, neighbors, locked, parent, counts, kept, survived) of the compacted
@@ -85,13 +82,13 @@ void bind_flips(nb::module_& m) {
       [](const PointsIn& points, const TetsIn& tets, const TetsIn& neighbors,
          const LockedIn& locked, index_t cap, index_t max_flips, int guard,
          double guard_floor, int threads, double angle_lo, double angle_hi) {
-        flip_check(points, tets, neighbors, locked, guard);
+        flip_shapes(tets, neighbors, locked);
         odt::flip::FlipMesh mesh;
+        flip_start(mesh, points, tets, neighbors, locked, cap, guard, threads);
         index_t counts[odt::flip::N_KINDS];
         const odt::AngleWindow window = odt::angle_window(angle_lo, angle_hi);
         {
           nb::gil_scoped_release release;
-          flip_start(mesh, tets, neighbors, locked, cap, threads);
           odt::flip::delaunay_loop(points_view(points), mesh, max_flips, guard,
                                    guard_floor, window, threads, counts);
         }
@@ -109,7 +106,9 @@ void bind_flips(nb::module_& m) {
          int metric, int objective, double min_gain, double floor, double skip_above,
          index_t max_passes, index_t max_flips, int guard, double guard_floor,
          int threads, double angle_lo, double angle_hi) {
-        flip_check(points, tets, neighbors, locked, guard);
+        flip_shapes(tets, neighbors, locked);
+        odt::flip::FlipMesh mesh;
+        flip_start(mesh, points, tets, neighbors, locked, cap, guard, threads);
         require(cand.shape(0) == tets.shape(0), "flip_quality: one cand per tet");
         require(0 <= metric && metric < 4, "flip_quality: metric must be 0..3");
         require(objective == 0 || objective == 1, "flip_quality: objective 0 or 1");
@@ -124,11 +123,9 @@ void bind_flips(nb::module_& m) {
         opt.guard = guard;
         opt.guard_floor = guard_floor;
         opt.window = odt::angle_window(angle_lo, angle_hi);
-        odt::flip::FlipMesh mesh;
         index_t counts[odt::flip::N_KINDS];
         {
           nb::gil_scoped_release release;
-          flip_start(mesh, tets, neighbors, locked, cap, threads);
           odt::flip::quality_loop(points_view(points), mesh, cand.data(), opt, threads,
                                   counts);
         }

@@ -1,6 +1,7 @@
 #include "flip_loops.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <limits>
 #include <memory>
 #include <vector>
@@ -55,13 +56,14 @@ void prefetch_neighbours(const FlipMesh& m, index_t t) {
 
 }  // namespace
 
-void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
-              int threads) {
+int allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t n_points,
+             index_t cap, int threads) {
   const index_t n = tets.n;
   cap = std::max(cap, n);
-  // the input's slots are written below, on all threads; the spare ones and
-  // the free list are written before they are read (see FlipMesh::grow), so
-  // their pages stay untouched, and not resident, until a flip takes them
+  // the input's slots are written below, on all threads; the spare ones, the
+  // parents (read only where a flip rewrote the slot) and the free list are
+  // written before they are read (see FlipMesh::grow), so their pages stay
+  // untouched, and not resident, until a flip takes them
   m.slots.allocate(cap);
   m.lk.allocate(4 * cap);
   m.parent.allocate(cap);
@@ -71,14 +73,20 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
   m.cap = cap;
   m.n_used = n;
   m.n_free = 0;
+  // the bindings' index checks ride along (a bad neighbour is never followed)
+  std::atomic<bool> bad_tet{false}, bad_nbr{false};
   parallel_for(0, n, threads, [&](index_t i) {
+    bool tet_ok = true, nbr_ok = true;
     for (int k = 0; k < 4; ++k) {
-      m.tet(i)[k] = tets[i][k];
+      const index_t v = tets[i][k];
+      tet_ok &= 0 <= v && v < n_points;
+      m.tet(i)[k] = v;
       const index_t o = nbr[i][k];
+      nbr_ok &= -1 <= o && o < n;
       m.nb(i)[k] = o;
       bool lock = locked[4 * i + k];
       // the neighbour's rows only where it has a locked face (4 bytes, not 32)
-      if (!lock && o >= 0) {
+      if (!lock && 0 <= o && o < n) {
         const bool* lo = locked + 4 * o;
         if (lo[0] | lo[1] | lo[2] | lo[3]) {
           for (int j = 0; j < 4; ++j) {
@@ -88,10 +96,13 @@ void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
       }
       m.lock(i)[k] = lock;
     }
-    m.parent[i] = i;
+    if (!tet_ok) bad_tet.store(true, std::memory_order_relaxed);
+    if (!nbr_ok) bad_nbr.store(true, std::memory_order_relaxed);
     m.alive[i] = true;
     m.kept[i] = true;
   });
+  if (bad_tet.load()) return 1;
+  return bad_nbr.load() ? 2 : 0;
 }
 
 // For a face abc shared by abcd and abce with e strictly inside the
@@ -496,6 +507,11 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
 }
 
 index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap) {
+  // every dead slot is on the free list: none, and the slots keep their numbers
+  if (m.n_free == 0) {
+    remap.clear();
+    return m.n_used;
+  }
   remap.assign(static_cast<std::size_t>(m.n_used), -1);
   index_t count = 0;
   for (index_t i = 0; i < m.n_used; ++i) {
@@ -507,19 +523,19 @@ index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap) {
 void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets,
              Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, bool* out_kept,
              Vec<bool> out_survived, int threads) {
+  const bool same = remap.empty();  // no dead slot: tet i is slot i
   parallel_for(0, m.n_used, threads, [&](index_t i) {
-    const index_t r = remap[i];
+    const index_t r = same ? i : remap[i];
     if (r < 0) return;
     for (int k = 0; k < 4; ++k) {
       out_tets[r][k] = m.tet(i)[k];
       const index_t o = m.nb(i)[k];
-      out_nbr[r][k] = o >= 0 ? remap[o] : -1;
+      out_nbr[r][k] = o >= 0 && !same ? remap[o] : o;
       out_locked[4 * r + k] = m.lock(i)[k];
     }
-    out_parent[r] = m.parent[i];
+    out_parent[r] = m.parent_of(i);
     out_kept[r] = m.kept[i];
   });
-  // a kept slot is its input tet's own (slots are numbered from the input's)
   parallel_for(0, out_survived.n, threads,
                [&](index_t i) { out_survived[i] = m.alive[i] && m.kept[i]; });
 }

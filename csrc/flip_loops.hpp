@@ -16,9 +16,11 @@ namespace odt {
 namespace flip {
 
 // Copy the mesh into `cap` >= tets.n slots; a face locked on either side is
-// locked on both.  locked: 4 per tet.
-void allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t cap,
-              int threads);
+// locked on both.  locked: 4 per tet.  Returns 0, or 1 if a corner is not in
+// 0 .. n_points - 1, else 2 if a neighbour is not in -1 .. tets.n - 1 (then m
+// must not be used).
+int allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t n_points,
+             index_t cap, int threads);
 
 // Joe's flip loop toward Delaunay (guard >= 0: also never lower that metric
 // below min(worst replaced tet, guard_floor); nor leave the dihedral window).  counts: N_KINDS per-kind flips.
@@ -45,7 +47,7 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
                   const QualityOptions& opt, int threads, index_t* counts);
 
 // Slots 0 .. n_used - 1 to their rank among the live ones (-1 dead); returns
-// the number of live tets.
+// the number of live tets.  remap is left empty when every slot is alive.
 index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap);
 
 // The live tets, renumbered, into the (count, 4) / (count,) outputs; out_kept:

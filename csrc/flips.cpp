@@ -201,7 +201,7 @@ bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv
   for (int q = 0; q < n_out; ++q) {
     if (w.outer[q][4] != 1) return false;  // not the cavity's boundary
   }
-  const index_t par = m.parent[old[0]];
+  const index_t par = m.parent_of(old[0]);
   for (int s = 0; s < n_new; ++s) {
     index_t slot;
     if (s < n_old) {

@@ -49,7 +49,7 @@ struct alignas(64) Slot {
 struct FlipMesh {
   Store<Slot> slots;
   Store<bool> lk;         // 4 per slot: that face is never removed
-  Store<index_t> parent;  // input tet whose cell data the slot inherits
+  Store<index_t> parent;  // input tet whose cell data the slot inherits, if !kept
   Store<bool> alive;
   Store<bool> kept;       // an input tet in its own slot, never rewritten
   Store<index_t> free;    // free list (a stack of dead slots)
@@ -60,6 +60,8 @@ struct FlipMesh {
   index_t* tet(index_t t) const { return slots.data()[t].v; }
   index_t* nb(index_t t) const { return slots.data()[t].nb; }
   bool* lock(index_t t) const { return lk.data() + 4 * t; }
+  // a kept slot is its own input tet (slots are numbered from the input's)
+  index_t parent_of(index_t t) const { return kept[t] ? t : parent[t]; }
   // 1.5 times the capacity plus 64.  Slots from n_used on are uninitialised:
   // every loop stops at n_used, and apply_flip writes all of a slot it takes.
   void grow();
