@@ -36,6 +36,7 @@ void flip_start(odt::flip::FlipMesh& mesh, const PointsIn& points, const TetsIn&
     status = odt::flip::allocate(mesh, tets_view(tets), tets_view(nbr), locked.data(),
                                  static_cast<index_t>(points.shape(0)), cap, threads);
   }
+  require(status != 3, "flips: at most 2^31 - 1 points and tets");
   require(status != 1, "flips: tet index out of range");
   require(status != 2, "flips: neighbor out of range");
   require(-1 <= guard && guard < 4, "flips: guard must be -1..3");

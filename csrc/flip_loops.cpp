@@ -38,7 +38,7 @@ struct FaceStack {
 index_t violating_apex(Points points, const FlipMesh& m, index_t t, int k, index_t o) {
   const index_t e = opposite_apex(m, t, k, o);
   if (e < 0) return -1;
-  const index_t* q = m.tet(t);
+  const slot_t* q = m.tet(t);
   return inside_sphere(points, q[0], q[1], q[2], q[3], e) ? e : -1;
 }
 
@@ -59,7 +59,8 @@ void prefetch_neighbours(const FlipMesh& m, index_t t) {
 int allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t n_points,
              index_t cap, int threads) {
   const index_t n = tets.n;
-  cap = std::max(cap, n);
+  if (n_points > MAX_SLOTS || n > MAX_SLOTS) return 3;
+  cap = std::min(std::max(cap, n), MAX_SLOTS);
   // the input's slots are written below, on all threads; the spare ones, the
   // parents (read only where a flip rewrote the slot) and the free list are
   // written before they are read (see FlipMesh::grow), so their pages stay
@@ -80,10 +81,10 @@ int allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t n_poi
     for (int k = 0; k < 4; ++k) {
       const index_t v = tets[i][k];
       tet_ok &= 0 <= v && v < n_points;
-      m.tet(i)[k] = v;
+      m.tet(i)[k] = static_cast<slot_t>(v);
       const index_t o = nbr[i][k];
       nbr_ok &= -1 <= o && o < n;
-      m.nb(i)[k] = o;
+      m.nb(i)[k] = static_cast<slot_t>(o);
       bool lock = locked[4 * i + k];
       // the neighbour's rows only where it has a locked face (4 bytes, not 32)
       if (!lock && 0 <= o && o < n) {
@@ -229,7 +230,7 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
       // never lower the minimum quality of the replaced tets (below guard_floor)
       double q_old = INF;
       for (int s = 0; s < n_old; ++s) {
-        const index_t* r = m.tet(w.old[s]);
+        const slot_t* r = m.tet(w.old[s]);
         q_old = std::min(q_old, quality_row(points, guard, r));
       }
       for (int s = 0; s < n_new; ++s) {

@@ -17,8 +17,8 @@ namespace flip {
 
 // Copy the mesh into `cap` >= tets.n slots; a face locked on either side is
 // locked on both.  locked: 4 per tet.  Returns 0, or 1 if a corner is not in
-// 0 .. n_points - 1, else 2 if a neighbour is not in -1 .. tets.n - 1 (then m
-// must not be used).
+// 0 .. n_points - 1, else 2 if a neighbour is not in -1 .. tets.n - 1, or 3
+// if there are more than MAX_SLOTS points or tets (then m must not be used).
 int allocate(FlipMesh& m, Tets tets, Tets nbr, const bool* locked, index_t n_points,
              index_t cap, int threads);
 

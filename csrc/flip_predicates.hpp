@@ -214,14 +214,18 @@ inline double tet_quality(Points points, int metric, index_t a, index_t b, index
   return quality_of(metric, true, points[a], points[b], points[c], points[d]);
 }
 
-// The same three of a tet given as a row of four point indices.
-inline double orient_row(Points points, const index_t* r) {
+// The same three of a tet given as a row of four point indices (index_t, or
+// the 32-bit slot_t of the flip slots).
+template <typename I>
+inline double orient_row(Points points, const I* r) {
   return orient_scaled(points, r[0], r[1], r[2], r[3]);
 }
-inline double quality_row(Points points, int metric, const index_t* r) {
+template <typename I>
+inline double quality_row(Points points, int metric, const I* r) {
   return quality(points, metric, r[0], r[1], r[2], r[3]);
 }
-inline double tet_quality_row(Points points, int metric, const index_t* r) {
+template <typename I>
+inline double tet_quality_row(Points points, int metric, const I* r) {
   return tet_quality(points, metric, r[0], r[1], r[2], r[3]);
 }
 

@@ -6,13 +6,16 @@
 // positive they tile the cavity, whatever the round-off of the predicates.
 #include "flips.hpp"
 
+#include <algorithm>
+#include <stdexcept>
 #include <utility>
 
 namespace odt {
 namespace flip {
 
 void FlipMesh::grow() {
-  const index_t new_cap = cap + cap / 2 + 64;
+  if (cap >= MAX_SLOTS) throw std::length_error("flips: more than 2^31 - 1 slots");
+  const index_t new_cap = std::min(cap + cap / 2 + 64, MAX_SLOTS);
   slots.grow(n_used, new_cap);
   lk.grow(4 * n_used, 4 * new_cap);
   parent.grow(n_used, new_cap);
@@ -37,7 +40,8 @@ bool is_even(int i, int j, int x, int y) {
 }
 
 // Whether the face of `row` omitting local `skip` is {f0, f1, f2}.
-bool face_has(index_t f0, index_t f1, index_t f2, const index_t* row, int skip) {
+template <typename I>
+bool face_has(index_t f0, index_t f1, index_t f2, const I* row, int skip) {
   int hits = 0;
   for (int s = 0; s < 4; ++s) {
     if (s != skip) {
@@ -58,7 +62,7 @@ bool face_has(index_t f0, index_t f1, index_t f2, const index_t* row, int skip) 
 // seen[r] (the quality driver: tried from r already); limit <= 0 never reads it.
 int edge_ring(const FlipMesh& m, index_t t, int i, int j, index_t* ring_t,
               index_t* ring_p, const bool* seen, index_t limit) {
-  const index_t* q0 = m.tet(t);
+  const slot_t* q0 = m.tet(t);
   const index_t u = q0[i];
   const index_t v = q0[j];
   int x = -1, y = -1;
@@ -88,7 +92,7 @@ int edge_ring(const FlipMesh& m, index_t t, int i, int j, index_t* ring_t,
     if (nxt == t) break;
     if (n >= MAX_RING || (nxt < limit && seen[nxt])) return 0;
     const index_t pn = ring_p[n];
-    const index_t* q = m.tet(nxt);
+    const slot_t* q = m.tet(nxt);
     ix = -1;
     index_t w = -1;
     int hits = 0;
@@ -214,7 +218,7 @@ bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv
       m.n_used += 1;
     }
     w.ids[s] = slot;
-    for (int k = 0; k < 4; ++k) m.tet(slot)[k] = newv[s][k];
+    for (int k = 0; k < 4; ++k) m.tet(slot)[k] = static_cast<slot_t>(newv[s][k]);
     m.alive[slot] = true;
     m.kept[slot] = false;
     m.parent[slot] = par;
@@ -229,11 +233,11 @@ bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv
     for (int k = 0; k < 4; ++k) {
       const index_t f = w.match[s][k];
       if (f <= -2) {
-        m.nb(slot)[k] = w.ids[-2 - f];
+        m.nb(slot)[k] = static_cast<slot_t>(w.ids[-2 - f]);
         m.lock(slot)[k] = false;
       } else {
         const index_t o = w.outer[f][2];
-        m.nb(slot)[k] = o;
+        m.nb(slot)[k] = static_cast<slot_t>(o);
         m.lock(slot)[k] = w.outer[f][3] != 0;
         if (o >= 0) {
           // the face of o pointing back omits o's vertex not on the face
@@ -241,7 +245,7 @@ bool apply_flip(FlipMesh& m, const index_t* old, int n_old, const index_t (*newv
             const index_t q = m.tet(o)[j];
             if (q != newv[s][(k + 1) % 4] && q != newv[s][(k + 2) % 4] &&
                 q != newv[s][(k + 3) % 4]) {
-              m.nb(o)[j] = slot;
+              m.nb(o)[j] = static_cast<slot_t>(slot);
               break;
             }
           }

@@ -8,7 +8,9 @@
 // changes a result: slots are handed out in the same order whatever it is.
 #pragma once
 
+#include <cstdint>
 #include <cstring>
+#include <limits>
 #include <memory>
 
 #include "arrays.hpp"
@@ -39,11 +41,17 @@ class Store {
   std::unique_ptr<T[], BigFree> p_;  // big_alloc: huge pages for the slots
 };
 
-// One tet: its corners and its neighbours on one cache line, as the flips
+// A point or slot index in the flip slots: 32 bits halve what the copy in and
+// out moves and what the loops keep in cache (allocate refuses larger meshes,
+// grow never goes past the largest slot_t).
+using slot_t = std::int32_t;
+constexpr index_t MAX_SLOTS = std::numeric_limits<slot_t>::max();
+
+// One tet: its corners and its neighbours on half a cache line, as the flips
 // read them together.
-struct alignas(64) Slot {
-  index_t v[4];   // positively oriented while alive
-  index_t nb[4];  // across the face omitting local k, -1 none
+struct alignas(32) Slot {
+  slot_t v[4];   // positively oriented while alive
+  slot_t nb[4];  // across the face omitting local k, -1 none
 };
 
 struct FlipMesh {
@@ -57,8 +65,8 @@ struct FlipMesh {
   index_t n_used = 0;     // slots ever used (retriangulate's ctr[0])
   index_t n_free = 0;     // free-list length (ctr[1])
 
-  index_t* tet(index_t t) const { return slots.data()[t].v; }
-  index_t* nb(index_t t) const { return slots.data()[t].nb; }
+  slot_t* tet(index_t t) const { return slots.data()[t].v; }
+  slot_t* nb(index_t t) const { return slots.data()[t].nb; }
   bool* lock(index_t t) const { return lk.data() + 4 * t; }
   // a kept slot is its own input tet (slots are numbered from the input's)
   index_t parent_of(index_t t) const { return kept[t] ? t : parent[t]; }
@@ -81,9 +89,9 @@ struct FlipScratch {
 
 // Vertex of o not on the face of t omitting local k, or -1 (a duplicated tet).
 inline index_t opposite_apex(const FlipMesh& m, index_t t, int k, index_t o) {
-  const index_t* q = m.tet(t);
+  const slot_t* q = m.tet(t);
   const index_t fa = q[(k + 1) % 4], fb = q[(k + 2) % 4], fc = q[(k + 3) % 4];
-  const index_t* r = m.tet(o);
+  const slot_t* r = m.tet(o);
   index_t e = -1;
   for (int s = 0; s < 4; ++s) {
     if (r[s] != fa && r[s] != fb && r[s] != fc) e = r[s];
@@ -94,7 +102,7 @@ inline index_t opposite_apex(const FlipMesh& m, index_t t, int k, index_t o) {
 
 // Local index of vertex v in tet t, or -1.
 inline int local_index(const FlipMesh& m, index_t t, index_t v) {
-  const index_t* q = m.tet(t);
+  const slot_t* q = m.tet(t);
   for (int k = 0; k < 4; ++k) {
     if (q[k] == v) return k;
   }

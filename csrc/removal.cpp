@@ -118,7 +118,9 @@ int sandwich(const FlipMesh& m, index_t t, int k, index_t* su, index_t* sw,
   const index_t w = opposite_apex(m, t, k, o);
   if (w < 0) return 0;
   index_t a, b, c;  // (u, a, b, c) positive, so (a, c, b, u) is
-  others_of(Tets{m.tet(t), 1}, 0, k, a, b, c);  // the row of t alone
+  index_t row[4];
+  for (int s = 0; s < 4; ++s) row[s] = m.tet(t)[s];
+  others_of(Tets{row, 1}, 0, k, a, b, c);  // the row of t alone
   su[0] = t;
   sw[0] = o;
   tri[0][0] = a;
@@ -232,7 +234,9 @@ bool window_holds(Points points, const FlipMesh& m, const index_t* old, int n_ol
   if (!window.on) return true;
   double old_excess = -WINDOW_FLAT;
   for (int s = 0; s < n_old; ++s) {
-    old_excess = std::max(old_excess, window_excess_row(points, window, m.tet(old[s])));
+    const slot_t* q = m.tet(old[s]);
+    const index_t row[4] = {q[0], q[1], q[2], q[3]};
+    old_excess = std::max(old_excess, window_excess_row(points, window, row));
   }
   const double limit = window_limit(old_excess);
   for (int s = 0; s < n_new; ++s) {
