@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <memory>
 #include <vector>
@@ -46,6 +48,23 @@ index_t violating_apex(Points points, const FlipMesh& m, index_t t, int k, index
 // scans wait on those reads (a neighbour is often hundreds of slots away), and
 // a prefetch changes no value.
 constexpr index_t SCAN_AHEAD = 16;
+
+// Append to `out`, in order, every i < n with flag[i] (flags 0 or 1): eight
+// at a time, as few are set.
+void append_flagged(const unsigned char* flag, index_t n, std::vector<index_t>& out) {
+  index_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    std::uint64_t word;
+    std::memcpy(&word, flag + i, 8);
+    if (word == 0) continue;
+    for (index_t j = i; j < i + 8; ++j) {
+      if (flag[j]) out.push_back(j);
+    }
+  }
+  for (; i < n; ++i) {
+    if (flag[i]) out.push_back(i);
+  }
+}
 
 void prefetch_neighbours(const FlipMesh& m, index_t t) {
   for (int k = 0; k < 4; ++k) {
@@ -131,12 +150,12 @@ void delaunay_loop(Points points, FlipMesh& m, index_t max_flips, int guard,
   });
   FaceStack stack;
   stack.items.reserve(static_cast<std::size_t>(2 * (2 * m0 + 16)));
-  for (index_t t = 0; t < m0; ++t) {
-    for (int k = 0; k < 4; ++k) {
-      if (violating[4 * t + k]) stack.push(t, k);
-    }
+  {
+    std::vector<index_t> faces;  // 4 t + k
+    append_flagged(violating.get(), 4 * m0, faces);
+    violating.reset();
+    for (const index_t f : faces) stack.push(f / 4, f % 4);
   }
-  violating.reset();
   // non-Delaunay faces that admitted no flip; retried after other flips
   FaceStack waiting;
   index_t flips_at_retry = -1;
@@ -296,21 +315,24 @@ struct VisitScratch {
   double q_new[MAX_NEW];
 };
 
-// Visit the starting tets of one pass, flipping where the objective gains.
+// Visit the starting tets of one pass (`starts`, in slot order: those a flip
+// rewrites meanwhile are skipped, the slots it makes are not starting tets),
+// flipping where the objective gains.
 // Each visit tries the tet's 4 faces (2-3 flip), its 6 edges (edge removal)
 // and its 4 faces again (multi-face removal), in that order; a move already
 // tried from a lower-numbered starting tet is skipped.  total and count (the
 // mesh's total quality and tet count, mu = total / count) are kept exact.
 void quality_pass(Points points, FlipMesh& m, QualityState& st,
-                  const QualityOptions& opt, double floor, bool by_sum,
-                  double& total, index_t& count, index_t& n_flips, index_t* counts,
-                  VisitScratch& w) {
+                  const std::vector<index_t>& starts, const QualityOptions& opt,
+                  double floor, bool by_sum, double& total, index_t& count,
+                  index_t& n_flips, index_t* counts, VisitScratch& w) {
   const int metric = opt.metric;
   const double min_gain = opt.min_gain;
   auto& newv = w.f.newv;
   auto& old = w.f.old;
-  for (index_t t = 0; t < m.n_used && n_flips < opt.max_flips; ++t) {
-    if (!(m.alive[t] && st.start[t])) continue;
+  for (const index_t t : starts) {
+    if (n_flips >= opt.max_flips) break;
+    if (!(m.alive[t] && st.start[t])) continue;  // rewritten by a flip since
     if (m.n_used + SLOTS_PER_VISIT >= m.cap) {
       m.grow();
       st.grow(m.n_used, m.cap);
@@ -483,27 +505,37 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
     for (index_t t = 0; t < m0; ++t) floor = std::min(floor, st.qual[t]);
   }
   VisitScratch w;
+  std::vector<index_t> starts;
   index_t n_flips = 0;
   for (index_t pass = 0; pass < opt.max_passes; ++pass) {
     const index_t flips_before = n_flips;
-    // the mesh's total quality and tet count, rebuilt every pass (no drift)
-    double total = 0.0;
-    index_t count = 0;
-    for (index_t s = 0; s < m.n_used; ++s) {
+    // the starting tets, on all threads (st.at writes slot s's quality only)
+    parallel_for(0, m.n_used, threads, [&](index_t s) {
       st.start[s] = st.cand[s] && m.alive[s] &&
                     !(st.at(points, m, opt.metric, s) >= opt.skip_above);
-      if (m.alive[s]) {
-        if (by_sum) total += st.qual[s];
-        count += 1;
+    });
+    starts.clear();
+    static_assert(sizeof(bool) == 1, "flags are read as bytes");
+    append_flagged(reinterpret_cast<const unsigned char*>(st.start.data()), m.n_used,
+                   starts);
+    // the mesh's total quality ("sum": summed in slot order, as always) and tet
+    // count, rebuilt every pass (no drift); every dead slot is on the free list
+    double total = 0.0;
+    const index_t n_used = m.n_used;
+    if (by_sum) {
+      for (index_t s = 0; s < n_used; ++s) {
+        if (m.alive[s]) total += st.qual[s];
       }
     }
-    quality_pass(points, m, st, opt, floor, by_sum, total, count, n_flips, counts, w);
+    index_t count = m.n_used - m.n_free;
+    quality_pass(points, m, st, starts, opt, floor, by_sum, total, count, n_flips,
+                 counts, w);
     if (n_flips == flips_before || n_flips >= opt.max_flips) break;
     // next pass: only tets created by this one can offer new flips
-    for (index_t s = 0; s < m.n_used; ++s) {
+    parallel_for(0, m.n_used, threads, [&](index_t s) {
       st.cand[s] = st.nxt[s];
       st.nxt[s] = false;
-    }
+    });
   }
 }
 
