@@ -94,10 +94,11 @@ inline index_t opposite_apex(const FlipMesh& m, index_t t, int k, index_t o) {
   const slot_t* r = m.tet(o);
   index_t e = -1;
   for (int s = 0; s < 4; ++s) {
-    if (r[s] != fa && r[s] != fb && r[s] != fc) e = r[s];
+    const index_t rs = r[s];
+    const index_t off = -static_cast<index_t>((rs != fa) & (rs != fb) & (rs != fc));
+    e = (rs & off) | (e & ~off);
   }
-  if (e == q[k]) return -1;
-  return e;
+  return e == q[k] ? -1 : e;
 }
 
 // Local index of vertex v in tet t, or -1.
