@@ -46,11 +46,11 @@ void flip_start(odt::flip::FlipMesh& mesh, const PointsIn& points, const TetsIn&
 // result of a flip call on n_in tets.
 nb::tuple flip_result(const odt::flip::FlipMesh& mesh, const index_t* counts,
                       index_t n_in, int threads) {
-  std::vector<index_t> remap;
+  odt::flip::Store<index_t> remap;
   index_t count;
   {
     nb::gil_scoped_release release;
-    count = odt::flip::compact_remap(mesh, remap);
+    count = odt::flip::compact_remap(mesh, remap, threads);
   }
   auto [out_t, t] = new_mat<index_t>(count, 4);
   auto [out_nb, nbv] = new_mat<index_t>(count, 4);

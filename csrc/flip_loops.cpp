@@ -539,24 +539,42 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
   }
 }
 
-index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap) {
+index_t compact_remap(const FlipMesh& m, Store<index_t>& remap, int threads) {
   // every dead slot is on the free list: none, and the slots keep their numbers
-  if (m.n_free == 0) {
-    remap.clear();
-    return m.n_used;
-  }
-  remap.assign(static_cast<std::size_t>(m.n_used), -1);
-  index_t count = 0;
-  for (index_t i = 0; i < m.n_used; ++i) {
-    if (m.alive[i]) remap[i] = count++;
-  }
-  return count;
+  if (m.n_free == 0) return m.n_used;
+  const index_t n = m.n_used;
+  remap.allocate(n);
+  // the live slots of each block counted, the blocks' first ranks summed up
+  // in order, then each block ranked from its own (a rank is an integer: the
+  // same whatever the thread count)
+  constexpr index_t BLOCK = 1 << 12;
+  const index_t n_blocks = (n + BLOCK - 1) / BLOCK;
+  std::vector<index_t> first(static_cast<std::size_t>(n_blocks) + 1, 0);
+  parallel_for(
+      0, n_blocks, threads,
+      [&](index_t b) {
+        index_t c = 0;
+        for (index_t i = b * BLOCK; i < std::min(n, (b + 1) * BLOCK); ++i) c += m.alive[i];
+        first[b + 1] = c;
+      },
+      1);
+  for (index_t b = 0; b < n_blocks; ++b) first[b + 1] += first[b];
+  parallel_for(
+      0, n_blocks, threads,
+      [&](index_t b) {
+        index_t r = first[b];
+        for (index_t i = b * BLOCK; i < std::min(n, (b + 1) * BLOCK); ++i) {
+          remap[i] = m.alive[i] ? r++ : -1;
+        }
+      },
+      1);
+  return first[n_blocks];
 }
 
-void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets,
+void compact(const FlipMesh& m, const Store<index_t>& remap, Tets out_tets,
              Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, bool* out_kept,
              Vec<bool> out_survived, int threads) {
-  const bool same = remap.empty();  // no dead slot: tet i is slot i
+  const bool same = remap.data() == nullptr;  // no dead slot: tet i is slot i
   parallel_for(0, m.n_used, threads, [&](index_t i) {
     const index_t r = same ? i : remap[i];
     if (r < 0) return;

@@ -47,14 +47,15 @@ void quality_loop(Points points, FlipMesh& m, const bool* cand,
                   const QualityOptions& opt, int threads, index_t* counts);
 
 // Slots 0 .. n_used - 1 to their rank among the live ones (-1 dead); returns
-// the number of live tets.  remap is left empty when every slot is alive.
-index_t compact_remap(const FlipMesh& m, std::vector<index_t>& remap);
+// the number of live tets, on `threads` threads.  remap is left empty (no
+// storage) when every slot is alive.
+index_t compact_remap(const FlipMesh& m, Store<index_t>& remap, int threads);
 
 // The live tets, renumbered, into the (count, 4) / (count,) outputs; out_kept:
 // an input tet never rewritten (its parent is then its own input index, its
 // corners the input's row); out_survived (n_in, one per input tet): that input
 // tet is one of the kept, which come out in input order.
-void compact(const FlipMesh& m, const std::vector<index_t>& remap, Tets out_tets,
+void compact(const FlipMesh& m, const Store<index_t>& remap, Tets out_tets,
              Tets out_nbr, bool* out_locked, Vec<index_t> out_parent, bool* out_kept,
              Vec<bool> out_survived, int threads);
 
