@@ -1,6 +1,6 @@
-// With bind_flips.cpp, bind_topology.cpp and bind_io.cpp, the only files that
-// include nanobind: each checks every
-// array's dtype, shape and contiguity, turns it into a view (arrays.hpp), releases
+// With bind_flips.cpp, bind_topology.cpp, bind_io.cpp and bind_stars.cpp, the only
+// files that include nanobind: each checks every array's dtype, shape and
+// contiguity, turns it into a view (arrays.hpp), releases
 // the GIL and calls the kernel.  One bind_<concern> function per
 // csrc/<concern>.cpp, each in its own block below; new output arrays are
 // allocated here (bind_util.hpp) and handed to numpy.
@@ -23,7 +23,6 @@
 #include "parallel.hpp"
 #include "polish.hpp"
 #include "sizes.hpp"
-#include "stars.hpp"
 #include "sweep.hpp"
 
 namespace nb = nanobind;
@@ -153,94 +152,6 @@ void bind_measures(nb::module_& m) {
       },
       nb::arg("points"), nb::arg("faces"), nb::arg("threads") = 1,
       "The largest radius ratio any apex gives over each triangle (a lower bound).");
-}
-
-// --------------------------------------------------------------------- stars
-// True when every entry of v is in [0, n).
-bool all_below(const In<index_t, nb::ndim<1>>& v, index_t n) {
-  const index_t* d = v.data();
-  for (std::size_t i = 0; i < v.shape(0); ++i)
-    if (d[i] < 0 || d[i] >= n) return false;
-  return true;
-}
-
-// What greedy_colors reads, in range: each listed vertex's star within indices,
-// its tets among the tets, their corners among the n vertices.  O(the listed
-// stars), not O(every star): the fallback colours a few vertices of a 1M-tet
-// mesh each cycle, and a scan of all 4M entries cost more than its colouring.
-bool listed_stars_in_range(const In<index_t, nb::ndim<1>>& indptr,
-                           const In<index_t, nb::ndim<1>>& indices, const TetsIn& tets,
-                           const In<index_t, nb::ndim<1>>& vertex_idx, index_t n) {
-  const index_t* ip = indptr.data();
-  const index_t* ix = indices.data();
-  const index_t* t = tets.data();
-  const auto n_entries = static_cast<index_t>(indices.shape(0));
-  const auto m = static_cast<index_t>(tets.shape(0));
-  bool ok = true;
-  for (std::size_t i = 0; i < vertex_idx.shape(0); ++i) {
-    const index_t v = vertex_idx.data()[i];
-    const index_t lo = ip[v], hi = ip[v + 1];
-    if (!(0 <= lo && lo <= hi && hi <= n_entries)) return false;
-    for (index_t j = lo; j < hi; ++j) {
-      const index_t r = ix[j];
-      if (!(0 <= r && r < m)) return false;
-      for (int k = 0; k < 4; ++k) ok &= 0 <= t[4 * r + k] && t[4 * r + k] < n;
-    }
-  }
-  return ok;
-}
-
-void bind_stars(nb::module_& m) {
-  m.def(
-      "fill_stars",
-      [](const In<index_t, nb::ndim<1>>& flat, const In<index_t, nb::ndim<1>>& indptr) {
-        require(indptr.shape(0) >= 1, "fill_stars: indptr needs n + 1 entries");
-        const index_t n = static_cast<index_t>(indptr.shape(0)) - 1;
-        const index_t* ip = indptr.data();
-        require(ip[0] == 0 && ip[n] == static_cast<index_t>(flat.shape(0)),
-                "fill_stars: indptr must run from 0 to len(flat)");
-        auto [out, view] = new_vec<index_t>(static_cast<index_t>(flat.shape(0)));
-        bool ok = false;
-        {
-          nb::gil_scoped_release release;
-          ok = odt::fill_stars(vec_view(flat), vec_view(indptr), view);
-        }
-        require(ok, "fill_stars: a vertex is out of range or indptr does not match "
-                "the vertex counts of flat");
-        return out;
-      },
-      nb::arg("flat"), nb::arg("indptr"),
-      "Tet of each (vertex, slot) entry, bucketed by vertex (counting sort).");
-  m.def(
-      "greedy_colors",
-      [](const In<index_t, nb::ndim<1>>& indptr, const In<index_t, nb::ndim<1>>& indices,
-         const TetsIn& tets, const In<index_t, nb::ndim<1>>& vertex_idx, index_t n) {
-        require(static_cast<index_t>(indptr.shape(0)) == n + 1,
-                "greedy_colors: indptr needs n + 1 entries");
-        require(all_below(vertex_idx, n), "greedy_colors: a vertex is out of range");
-        require(listed_stars_in_range(indptr, indices, tets, vertex_idx, n),
-                "greedy_colors: a listed vertex's star runs out of range");
-        auto [out, view] = new_vec<index_t>(n);
-        {
-          nb::gil_scoped_release release;
-          odt::greedy_colors(vec_view(indptr), vec_view(indices), tets_view(tets),
-                             vec_view(vertex_idx), view);
-        }
-        return out;
-      },
-      nb::arg("indptr"), nb::arg("indices"), nb::arg("tets"), nb::arg("vertex_idx"),
-      nb::arg("n"),
-      "Greedy colour of each vertex of vertex_idx, in order, so that no two of a "
-      "colour share a tet (-1 for the others).");
-  m.def(
-      "largest_star",
-      [](const In<index_t, nb::ndim<1>>& indptr, const In<index_t, nb::ndim<1>>& vertex_idx) {
-        require(all_below(vertex_idx, static_cast<index_t>(indptr.shape(0)) - 1),
-                "largest_star: a vertex is out of range");
-        return odt::largest_star(vec_view(indptr), vec_view(vertex_idx));
-      },
-      nb::arg("indptr"), nb::arg("vertex_idx"),
-      "Most tets around any of vertex_idx (CSR indptr), at least 1.");
 }
 
 // ------------------------------------------------------------------ optimize
@@ -610,6 +521,7 @@ void bind_sizes(nb::module_& m) {
 void bind_flips(nb::module_& m);     // bind_flips.cpp
 void bind_topology(nb::module_& m);  // bind_topology.cpp
 void bind_io(nb::module_& m);        // bind_io.cpp
+void bind_stars(nb::module_& m);     // bind_stars.cpp
 
 NB_MODULE(_core, m) {
   m.doc() = "odt's compiled kernels (C++17); see csrc/ for one file per concern.";

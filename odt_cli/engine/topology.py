@@ -319,15 +319,14 @@ def color_class_arrays(
 
     No two vertices of a class share a tet (greedy colouring in the given
     order); each class keeps that order.  ``stars`` is the :func:`vertex_tets`
-    pair of ``tets`` when the caller has it already.
+    pair of ``tets`` when the caller has it already.  The colouring and the
+    counting sort into classes are one compiled call (``csrc/stars.cpp``).
     """
     indptr, indices = stars if stars is not None else vertex_tets(tets, n_points)
-    vs = np.asarray(vertex_idx, dtype=np.int64)
-    c = _core.greedy_colors(indptr, indices, tets, vs, n_points)[vs]
-    # greedy colours are 0..k with none skipped
-    class_ptr = np.zeros(int(c.max(initial=-1)) + 2, dtype=np.int64)
-    np.cumsum(np.bincount(c, minlength=len(class_ptr) - 1), out=class_ptr[1:])
-    return class_ptr, vs[np.argsort(c, kind="stable")]
+    vs = np.ascontiguousarray(vertex_idx, dtype=np.int64)
+    t = np.ascontiguousarray(tets, dtype=np.int64).reshape(-1, 4)
+    class_ptr, class_idx = _core.color_class_arrays(indptr, indices, t, vs, n_points)
+    return class_ptr, class_idx
 
 
 def color_classes(
