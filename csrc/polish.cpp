@@ -93,32 +93,25 @@ index_t polish_mean(Points points, Tets tets, Stars stars, Vec<const index_t> ve
 
 namespace {
 
-// Total radius ratio of the star (x and each link triangle) and, into g, its
-// gradient in x: the sum of rho_and_gradient over the star.
-double rho_total(const double* x, Points points, const index_t* link, index_t n,
-                 double* g) {
-  double total = 0.0, gt[3];
-  g[0] = g[1] = g[2] = 0.0;
-  for (index_t j = 0; j < n; ++j) {
-    const index_t* l = link + 3 * j;
-    total += rho_and_gradient(x, points[l[0]], points[l[1]], points[l[2]], gt);
-    g[0] += gt[0];
-    g[1] += gt[1];
-    g[2] += gt[2];
-  }
-  return total;
-}
-
 // The link triangles of a star, coordinates by component (a, b, c: 9 arrays of
-// n), and their doubled areas (fixed while the vertex moves), for the trials'
-// loop, which then runs over plain arrays the compiler can vectorise.
+// n), and what stays fixed while the vertex moves: the far face's doubled area
+// and its square, the link's squared edges.  The loops over a star then run
+// over plain arrays the compiler vectorises, lane by lane the same operations
+// as the scalar helpers of tet.hpp, so the same bits.
 struct LinkCoords {
+  static constexpr int kArrays = 14;  // doubles per link triangle
   double* c[9];
   double* far;
-  // buf: 10 n doubles
+  double* far2;                 // doubled_area2(a, b, c)
+  double* bc2, *ac2, *ab2;     // edge_length2(b, c), (a, c), (a, b)
+  // buf: kArrays n doubles
   void gather(Points points, const index_t* link, index_t n, double* buf) {
     for (int r = 0; r < 9; ++r) c[r] = buf + r * n;
     far = buf + 9 * n;
+    far2 = buf + 10 * n;
+    bc2 = buf + 11 * n;
+    ac2 = buf + 12 * n;
+    ab2 = buf + 13 * n;
     for (index_t j = 0; j < n; ++j) {
       const double* p[3];
       for (int v = 0; v < 3; ++v) {
@@ -128,12 +121,26 @@ struct LinkCoords {
         c[3 * v + 2][j] = p[v][2];
       }
       far[j] = far_face_area(p[0], p[1], p[2]);
+      far2[j] = doubled_area2(p[0], p[1], p[2]);
+      bc2[j] = edge_length2(p[1], p[2]);
+      ac2[j] = edge_length2(p[0], p[2]);
+      ab2[j] = edge_length2(p[0], p[1]);
     }
   }
 };
 
+// The lanes' loops are compiled twice, for AVX2 and for the baseline, and the
+// CPU's picks one at load time: wider vectors, the same IEEE operations (no
+// FMA: -ffp-contract=off), so the same bits on either.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+#define ODT_LANES __attribute__((target_clones("avx2", "default")))
+#else
+#define ODT_LANES
+#endif
+
 // q[j]: the radius ratio of (x, a_j, b_j, c_j), -1 where it is inverted or flat
-// (radius_ratio_given_far over the gathered link, lane by lane the same bits).
+// (radius_ratio_given_far over the gathered link).
+ODT_LANES
 void trial_rhos(const double* x, const LinkCoords& L, index_t n, double* __restrict q) {
   for (index_t j = 0; j < n; ++j) {
     const double a[3] = {L.c[0][j], L.c[1][j], L.c[2][j]};
@@ -145,10 +152,74 @@ void trial_rhos(const double* x, const LinkCoords& L, index_t n, double* __restr
   }
 }
 
+// q[j] and (gx, gy, gz)[j]: rho_and_gradient of (x, a_j, b_j, c_j).
+ODT_LANES
+void rho_gradients(const double* x, const LinkCoords& L, index_t n, double* __restrict q,
+                   double* __restrict gx, double* __restrict gy, double* __restrict gz) {
+  for (index_t j = 0; j < n; ++j) {
+    const double a[3] = {L.c[0][j], L.c[1][j], L.c[2][j]};
+    const double b[3] = {L.c[3][j], L.c[4][j], L.c[5][j]};
+    const double c[3] = {L.c[6][j], L.c[7][j], L.c[8][j]};
+    double g[3];
+    q[j] = rho_and_gradient(x, a, b, c, g);
+    gx[j] = g[0];
+    gy[j] = g[1];
+    gz[j] = g[2];
+  }
+}
+
+// verdict[j]: min_sine_at_least(x, a_j, b_j, c_j, g) for g > 0 by the same
+// squares, 1 or 0; 2 where x a_j b_j c_j is not positive, for which
+// min_sine_at_least asks corner_min_sine (the caller does).
+ODT_LANES
+void sine_verdicts(const double* x, const LinkCoords& L, index_t n, double g,
+                   double* __restrict verdict) {
+  const double t = g * g * (8.0 / 9.0);
+  const double* __restrict far2 = L.far2;
+  const double* __restrict bc2 = L.bc2;
+  const double* __restrict ac2 = L.ac2;
+  const double* __restrict ab2 = L.ab2;
+  for (index_t j = 0; j < n; ++j) {
+    const double a[3] = {L.c[0][j], L.c[1][j], L.c[2][j]};
+    const double b[3] = {L.c[3][j], L.c[4][j], L.c[5][j]};
+    const double c[3] = {L.c[6][j], L.c[7][j], L.c[8][j]};
+    const double vol6 = corner_volume6(x, a, b, c);
+    const double a0 = far2[j];
+    const double a1 = doubled_area2(x, b, c);
+    const double a2 = doubled_area2(x, a, c);
+    const double a3 = doubled_area2(x, a, b);
+    const double v2 = vol6 * vol6;
+    // & and |, not && and ||: every lane evaluates all (no branch to vectorise)
+    const bool flat = (a0 <= 0.0) | (a1 <= 0.0) | (a2 <= 0.0) | (a3 <= 0.0);
+    const bool at_least = (v2 * bc2[j] >= t * (a0 * a1)) &
+                          (v2 * ac2[j] >= t * (a0 * a2)) &
+                          (v2 * ab2[j] >= t * (a0 * a3)) &
+                          (v2 * edge_length2(x, c) >= t * (a1 * a2)) &
+                          (v2 * edge_length2(x, b) >= t * (a1 * a3)) &
+                          (v2 * edge_length2(x, a) >= t * (a2 * a3));
+    verdict[j] = !(vol6 > 0.0) ? 2.0 : (!flat & at_least ? 1.0 : 0.0);
+  }
+}
+
+// Total of q over the star, in star order, and the gradient's likewise.
+double star_total(const double* q, const double* gx, const double* gy, const double* gz,
+                  index_t n, double* g) {
+  double total = 0.0;
+  g[0] = g[1] = g[2] = 0.0;
+  for (index_t j = 0; j < n; ++j) {
+    total += q[j];
+    g[0] += gx[j];
+    g[1] += gy[j];
+    g[2] += gz[j];
+  }
+  return total;
+}
+
 // One vertex of the polish: the radius-ratio case of polish_mean, with the
 // analytic gradient (one pass per step instead of three) and the dihedral-sine
 // guard evaluated only for a step that passes the rest.  link and work are
-// scratch of at least 3 x and 11 x the star's size.
+// scratch of at least 3 x and kWork x the star's size.
+constexpr int kWork = LinkCoords::kArrays + 4;
 bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
                    const PolishParams& p, const Slide& slide, index_t* link,
                    double* work) {
@@ -173,26 +244,27 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
   scale /= static_cast<double>(3 * n);
   LinkCoords coords;  // every trial's radius ratios read these
   coords.gather(points, link, n, work);
-  double* q_trial = work + 10 * n;
+  double* q = work + LinkCoords::kArrays * n;  // a trial's radius ratios, verdicts
+  double* gx = q + n;
+  double* gy = gx + n;
+  double* gz = gy + n;
   double x[3] = {pv[0], pv[1], pv[2]};
-  double xt[3], g[3] = {0.0, 0.0, 0.0}, gt[3];
+  double xt[3], g[3];
+  rho_gradients(x, coords, n, q, gx, gy, gz);
+  const double total0 = star_total(q, gx, gy, gz, n, g);
   // guard_limit = min(the star's smallest sine, guard_floor): the sine itself
   // only of tets below the floor (in a polished mesh, hardly any)
-  double total = 0.0, worst = kInf, guard_limit = p.guard_floor;
+  double worst = kInf, guard_limit = p.guard_floor;
   for (index_t j = 0; j < n; ++j) {
+    worst = std::min(worst, q[j]);
     const double* pa = points[link[3 * j]];
     const double* pb = points[link[3 * j + 1]];
     const double* pc = points[link[3 * j + 2]];
-    const double q = rho_and_gradient(x, pa, pb, pc, gt);
-    total += q;
-    worst = std::min(worst, q);
-    g[0] += gt[0];
-    g[1] += gt[1];
-    g[2] += gt[2];
     if (!min_sine_at_least(x, pa, pb, pc, guard_limit)) {
       guard_limit = std::min(guard_limit, corner_min_sine(x, pa, pb, pc));
     }
   }
+  double total = total0;
   if (worst <= 0.0) return false;
   const double limit = std::min(worst, p.floor);
   auto corners = [link](index_t j, index_t& a, index_t& b, index_t& c) {
@@ -204,6 +276,30 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
       p.window.on ? window_limit(link_excess(p.window, points, x, n, corners)) : 0.0;
   const int mode = slide.mode[v];
   const double* dir = slide.direction[v];
+  // whether every tet keeps its sine at least guard_limit at xt
+  auto guard_holds = [&](const double* at) {
+    if (!(guard_limit > 0.0)) {
+      for (index_t j = 0; j < n; ++j) {
+        const index_t* l = link + 3 * j;
+        if (!min_sine_at_least(at, points[l[0]], points[l[1]], points[l[2]],
+                               guard_limit)) {
+          return false;
+        }
+      }
+      return true;
+    }
+    sine_verdicts(at, coords, n, guard_limit, q);
+    for (index_t j = 0; j < n; ++j) {
+      if (q[j] == 1.0) continue;
+      if (q[j] == 0.0) return false;
+      const index_t* l = link + 3 * j;
+      if (!(corner_min_sine(at, points[l[0]], points[l[1]], points[l[2]]) >=
+            guard_limit)) {
+        return false;
+      }
+    }
+    return true;
+  };
   double step = 0.05 * scale;
   bool improved = false;
   for (int it = 0; it < p.max_steps; ++it) {
@@ -215,23 +311,13 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     while (trial > 1e-4 * scale) {
       for (int c = 0; c < 3; ++c) xt[c] = x[c] + trial * g[c] / norm;
       double new_total = 0.0, new_worst = kInf;
-      trial_rhos(xt, coords, n, q_trial);
+      trial_rhos(xt, coords, n, q);
       for (index_t j = 0; j < n; ++j) {  // in star order, as ever
-        new_total += q_trial[j];
-        new_worst = std::min(new_worst, q_trial[j]);
+        new_total += q[j];
+        new_worst = std::min(new_worst, q[j]);
       }
       bool ok = new_total > total + 1e-12 && new_worst >= limit &&
-                within_cap(slide, v, xt);
-      if (ok) {
-        for (index_t j = 0; j < n; ++j) {
-          const index_t* l = link + 3 * j;
-          if (!min_sine_at_least(xt, points[l[0]], points[l[1]], points[l[2]],
-                                 guard_limit)) {
-            ok = false;
-            break;
-          }
-        }
-      }
+                within_cap(slide, v, xt) && guard_holds(xt);
       ok = ok && (!p.window.on ||
                   link_excess(p.window, points, xt, n, corners, window_max) <= window_max);
       if (ok) {
@@ -247,7 +333,10 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
     improved = true;
     step = std::min(2.0 * trial, 0.2 * scale);
     // the next step's gradient (none after the last step)
-    if (it + 1 < p.max_steps) total = rho_total(x, points, link, n, g);
+    if (it + 1 < p.max_steps) {
+      rho_gradients(x, coords, n, q, gx, gy, gz);
+      total = star_total(q, gx, gy, gz, n, g);
+    }
   }
   if (improved) {
     points[v][0] = x[0];
@@ -271,8 +360,8 @@ index_t polish_rho(Points points, Tets tets, Stars stars, Classes classes,
         classes.class_ptr[c], classes.class_ptr[c + 1], threads,
         [&](index_t i) {
           index_t* link = thread_scratch<index_t>(3 * max_star);
-          // the gathered link (10 per tet) and a trial's radius ratios
-          double* work = thread_scratch<double>(11 * max_star);
+          // the gathered link and a trial's figures (kWork per tet)
+          double* work = thread_scratch<double>(kWork * max_star);
           moved[static_cast<std::size_t>(i)] = polish_vertex(
               points, tets, stars, classes.class_idx[i], params, slide, link, work);
         },

@@ -227,7 +227,8 @@ inline double corner_quality(int metric, const double* p0, const double* p1,
 // normal m has dA/dx = (p - q) x m / (2 |m|).  Then rho = 3 D / (2 S R) and
 // grad rho = rho (D'/D - S'/S - R'/R).  Returns -1 (and a zero gradient) when
 // the tet is flat or inverted (kernels.rho_and_gradient).
-inline double rho_and_gradient(const double* x, const double* pa, const double* pb,
+// always inlined: the polish's loop over a star vectorises only then
+__attribute__((always_inline)) inline double rho_and_gradient(const double* x, const double* pa, const double* pb,
                                const double* pc, double* grad) {
   const double ax = pa[0] - x[0], ay = pa[1] - x[1], az = pa[2] - x[2];
   const double bx = pb[0] - x[0], by = pb[1] - x[1], bz = pb[2] - x[2];
@@ -236,8 +237,6 @@ inline double rho_and_gradient(const double* x, const double* pa, const double* 
   const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
   const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
   const double d = ax * bcx + ay * bcy + az * bcz;
-  grad[0] = grad[1] = grad[2] = 0.0;
-  if (!(d > 0.0)) return -1.0;
   const double gx = bcx + cax + abx, gy = bcy + cay + aby, gz = bcz + caz + abz;
   const double la = ax * ax + ay * ay + az * az;
   const double lb = bx * bx + by * by + bz * bz;
@@ -251,7 +250,6 @@ inline double rho_and_gradient(const double* x, const double* pa, const double* 
   const double nca = std::sqrt(cax * cax + cay * cay + caz * caz);
   const double ng = std::sqrt(gx * gx + gy * gy + gz * gz);
   const double s = 0.5 * (nab + nbc + nca + ng);
-  if (r <= 0.0 || s <= 0.0 || nab <= 0.0 || nbc <= 0.0 || nca <= 0.0) return -1.0;
   const double rho = std::min(3.0 * d / (2.0 * s * r), 1.0);
   const double wu = (gx * ux + gy * uy + gz * uz) / (2.0 * d);
   const double fr = (2.0 * wu - 1.0) / (r * r);  // dR/dx / R = u * fr
@@ -266,10 +264,16 @@ inline double rho_and_gradient(const double* x, const double* pa, const double* 
   sy += ((cz - az) * cax - (cx - ax) * caz) / nca;
   sz += ((cx - ax) * cay - (cy - ay) * cax) / nca;
   const double inv_s = 0.5 / s;  // dA = (p - q) x m / (2 |m|)
-  grad[0] = rho * (-gx / d - sx * inv_s - ux * fr);
-  grad[1] = rho * (-gy / d - sy * inv_s - uy * fr);
-  grad[2] = rho * (-gz / d - sz * inv_s - uz * fr);
-  return rho;
+  // selects, not early returns, so that a loop over a star's tets vectorises
+  // (-fno-trapping-math lets the discarded lanes divide by zero); a flat or
+  // inverted tet (d <= 0, then nothing else is looked at) gives -1 and a zero
+  // gradient, as do the degenerate ones
+  const bool bad = !(d > 0.0) ||
+                   (r <= 0.0 || s <= 0.0 || nab <= 0.0 || nbc <= 0.0 || nca <= 0.0);
+  grad[0] = bad ? 0.0 : rho * (-gx / d - sx * inv_s - ux * fr);
+  grad[1] = bad ? 0.0 : rho * (-gy / d - sy * inv_s - uy * fr);
+  grad[2] = bad ? 0.0 : rho * (-gz / d - sz * inv_s - uz * fr);
+  return bad ? -1.0 : rho;
 }
 
 // The corners of tet t other than local k, ordered so that (corner k, a, b, c)
