@@ -5,6 +5,7 @@
 #include <limits>
 #include <vector>
 
+#include "lanes.hpp"
 #include "parallel.hpp"
 #include "tet.hpp"
 
@@ -21,12 +22,80 @@ void vertex_min(Tets tets, Vec<const double> q, Vec<const bool> mask, Vec<double
   }
 }
 
+namespace {
+
+// A block of tets' corners by component: p[3 k + c][i] is coordinate c of
+// corner k of the block's tet i (lanes.hpp).
+constexpr index_t kBlock = 128;
+struct CornerBlock {
+  double p[12][kBlock];
+  index_t n = 0;
+  void gather(Points points, Tets tets, index_t first, index_t count) {
+    n = count;
+    for (index_t i = 0; i < count; ++i) {
+      const index_t* c = tets[first + i];
+      for (int k = 0; k < 4; ++k) {
+        const double* q = points[c[k]];
+        p[3 * k][i] = q[0];
+        p[3 * k + 1][i] = q[1];
+        p[3 * k + 2][i] = q[2];
+      }
+    }
+  }
+};
+
+// out[i] = corner_quality(metric, corners of tet i) for the radius ratio, the
+// min sine and their minimum, lane by lane the same bits (the mean ratio's
+// cbrt is a library call: the caller keeps a plain loop for it).
+template <int Metric>
+inline void block_loop(const CornerBlock& b, double* __restrict out) {
+  for (index_t i = 0; i < b.n; ++i) {
+    const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
+    const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
+    const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
+    const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
+    if constexpr (Metric == RADIUS_RATIO) {
+      out[i] = signed_rho(p0, p1, p2, p3);
+    } else if constexpr (Metric == DIHEDRAL) {
+      out[i] = corner_min_sine(p0, p1, p2, p3);
+    } else {
+      out[i] = std::min(corner_min_sine(p0, p1, p2, p3), signed_rho(p0, p1, p2, p3));
+    }
+  }
+}
+
+ODT_LANES
+void block_qualities(const CornerBlock& b, int metric, double* __restrict out) {
+  if (metric == RADIUS_RATIO) {
+    block_loop<RADIUS_RATIO>(b, out);
+  } else if (metric == DIHEDRAL) {
+    block_loop<DIHEDRAL>(b, out);
+  } else {
+    block_loop<COMBINED>(b, out);
+  }
+}
+
+}  // namespace
+
 void tet_qualities(Points points, Tets tets, int metric, Vec<double> out, int threads) {
-  parallel_for(0, tets.n, threads, [&](index_t t) {
-    const index_t* c = tets[t];
-    out[t] = corner_quality(metric, points[c[0]], points[c[1]], points[c[2]],
-                            points[c[3]]);
-  });
+  if (metric == MEAN_RATIO) {
+    parallel_for(0, tets.n, threads, [&](index_t t) {
+      const index_t* c = tets[t];
+      out[t] = corner_quality(metric, points[c[0]], points[c[1]], points[c[2]],
+                              points[c[3]]);
+    });
+    return;
+  }
+  const index_t blocks = (tets.n + kBlock - 1) / kBlock;
+  parallel_for(
+      0, blocks, threads,
+      [&](index_t b) {
+        thread_local CornerBlock block;
+        const index_t first = b * kBlock;
+        block.gather(points, tets, first, std::min(kBlock, tets.n - first));
+        block_qualities(block, metric, out.data + first);
+      },
+      16);
 }
 
 // The k-th kept tet is the k-th survived input tet: per block of 8192 output

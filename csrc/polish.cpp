@@ -12,6 +12,7 @@
 #include <cmath>
 #include <vector>
 
+#include "lanes.hpp"
 #include "parallel.hpp"
 #include "tet.hpp"
 
@@ -96,8 +97,8 @@ namespace {
 // The link triangles of a star, coordinates by component (a, b, c: 9 arrays of
 // n), and what stays fixed while the vertex moves: the far face's doubled area
 // and its square, the link's squared edges.  The loops over a star then run
-// over plain arrays the compiler vectorises, lane by lane the same operations
-// as the scalar helpers of tet.hpp, so the same bits.
+// over plain arrays (lanes.hpp), lane by lane the same operations as the
+// scalar helpers of tet.hpp, so the same bits.
 struct LinkCoords {
   static constexpr int kArrays = 14;  // doubles per link triangle
   double* c[9];
@@ -128,15 +129,6 @@ struct LinkCoords {
     }
   }
 };
-
-// The lanes' loops are compiled twice, for AVX2 and for the baseline, and the
-// CPU's picks one at load time: wider vectors, the same IEEE operations (no
-// FMA: -ffp-contract=off), so the same bits on either.
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
-#define ODT_LANES __attribute__((target_clones("avx2", "default")))
-#else
-#define ODT_LANES
-#endif
 
 // q[j]: the radius ratio of (x, a_j, b_j, c_j), -1 where it is inverted or flat
 // (radius_ratio_given_far over the gathered link).

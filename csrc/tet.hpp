@@ -140,15 +140,18 @@ inline double edge_length(const double* a, const double* b) {
 }
 
 // Smallest sine of the six dihedral angles over that of the regular tet:
-// sin(theta_e) = 3 |V| l_e / (2 A_i A_j); signed, negative when inverted.
-inline double corner_min_sine(const double* p0, const double* p1, const double* p2,
-                              const double* p3) {
+// sin(theta_e) = 3 |V| l_e / (2 A_i A_j); signed, negative when inverted; 0
+// when a face is flat (a select: a loop over tets calling this vectorises).
+__attribute__((always_inline)) inline double corner_min_sine(const double* p0,
+                                                             const double* p1,
+                                                             const double* p2,
+                                                             const double* p3) {
   const double vol6 = corner_volume6(p0, p1, p2, p3);
   const double a0 = doubled_area(p1, p2, p3);
   const double a1 = doubled_area(p0, p2, p3);
   const double a2 = doubled_area(p0, p1, p3);
   const double a3 = doubled_area(p0, p1, p2);
-  if (a0 <= 0.0 || a1 <= 0.0 || a2 <= 0.0 || a3 <= 0.0) return 0.0;
+  const bool flat = (a0 <= 0.0) | (a1 <= 0.0) | (a2 <= 0.0) | (a3 <= 0.0);
   const double v = std::fabs(vol6);
   double best = v * edge_length(p2, p3) / (a0 * a1);
   best = std::min(best, v * edge_length(p1, p3) / (a0 * a2));
@@ -157,7 +160,7 @@ inline double corner_min_sine(const double* p0, const double* p1, const double* 
   best = std::min(best, v * edge_length(p0, p2) / (a1 * a3));
   best = std::min(best, v * edge_length(p0, p1) / (a2 * a3));
   best /= 2.0 * std::sqrt(2.0) / 3.0;
-  return vol6 > 0 ? best : -best;
+  return flat ? 0.0 : (vol6 > 0 ? best : -best);
 }
 
 // Whether corner_min_sine(p0, p1, p2, p3) >= g, for the guards: for a positive
@@ -202,7 +205,7 @@ inline double corner_mean_ratio(const double* p0, const double* p1, const double
   return vol > 0 ? q : -q;
 }
 
-inline double signed_rho(const double* p0, const double* p1, const double* p2,
+__attribute__((always_inline)) inline double signed_rho(const double* p0, const double* p1, const double* p2,
                          const double* p3) {
   double d;
   const double q = radius_ratio_and_volume(p0, p1, p2, p3, d);

@@ -254,6 +254,28 @@ def test_largest_star_matches_numpy():
         assert _core.largest_star(indptr, vs) == max(1, int(sizes[vs].max(initial=0)))
 
 
+def test_blocked_qualities_are_the_per_tet_ones_bit_for_bit(sample):
+    """tet_qualities runs blocks of tets through vectorised lane loops;
+    carried_qualities with nothing kept measures tet by tet with the scalar
+    helpers: the same bits, over a count that is no multiple of a block, with
+    inverted, flat and collapsed tets among them."""
+    points, tets = sample
+    pert = points + np.random.default_rng(3).normal(scale=0.03, size=points.shape)
+    bad = tets[:1001].copy()
+    bad[::3, [0, 1]] = bad[::3, [1, 0]]  # inverted
+    bad[1::7, 1] = bad[1::7, 0]  # a repeated corner: flat
+    odd = np.ascontiguousarray(np.concatenate([bad, tets[1001:]])[:-37])
+    nothing = np.zeros(len(odd), dtype=bool)
+    for name, metric in METRIC_IDS.items():
+        for pts in (points, pert):
+            blocked = _core.tet_qualities(pts, odd, metric, threads=2)
+            scalar = _core.carried_qualities(
+                pts, odd, metric, np.zeros(0), nothing, np.zeros(0, dtype=bool)
+            )
+            assert blocked.tobytes() == scalar.tobytes(), name
+            assert (blocked < 0).any() and (blocked == 0).any(), name
+
+
 def test_results_do_not_depend_on_the_thread_count(sample):
     points, tets = sample
     for metric in METRIC_IDS.values():
