@@ -193,6 +193,24 @@ void sine_verdicts(const double* x, const LinkCoords& L, index_t n, double g,
   }
 }
 
+// da[j], db[j], dc[j]: the distances from v to a_j, b_j, c_j.
+ODT_LANES
+void link_distances(const double* v, const LinkCoords& L, index_t n,
+                    double* __restrict da, double* __restrict db,
+                    double* __restrict dc) {
+  double* const out[3] = {da, db, dc};
+  for (int e = 0; e < 3; ++e) {
+    const double* __restrict px = L.c[3 * e];
+    const double* __restrict py = L.c[3 * e + 1];
+    const double* __restrict pz = L.c[3 * e + 2];
+    double* __restrict o = out[e];
+    for (index_t j = 0; j < n; ++j) {
+      o[j] = std::sqrt((px[j] - v[0]) * (px[j] - v[0]) + (py[j] - v[1]) * (py[j] - v[1]) +
+                       (pz[j] - v[2]) * (pz[j] - v[2]));
+    }
+  }
+}
+
 // Total of q over the star, in star order, and the gradient's likewise.
 double star_total(const double* q, const double* gx, const double* gy, const double* gz,
                   index_t n, double* g) {
@@ -219,36 +237,44 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
   const index_t n = stars.indptr[v + 1] - start;
   if (n == 0) return false;
   const double* pv = points[v];
-  double scale = 0.0;
   for (index_t j = 0; j < n; ++j) {
     const index_t t = stars.indices[start + j];
     int k = 0;
     while (tets[t][k] != v) ++k;
     index_t* l = link + 3 * j;
     others_of(tets, t, k, l[0], l[1], l[2]);
-    for (int e = 0; e < 3; ++e) {
-      const double* pw = points[l[e]];
-      scale += std::sqrt((pw[0] - pv[0]) * (pw[0] - pv[0]) +
-                         (pw[1] - pv[1]) * (pw[1] - pv[1]) +
-                         (pw[2] - pv[2]) * (pw[2] - pv[2]));
-    }
   }
-  scale /= static_cast<double>(3 * n);
   LinkCoords coords;  // every trial's radius ratios read these
   coords.gather(points, link, n, work);
   double* q = work + LinkCoords::kArrays * n;  // a trial's radius ratios, verdicts
   double* gx = q + n;
   double* gy = gx + n;
   double* gz = gy + n;
+  // the star's scale: its mean edge from v, summed in star order
+  link_distances(pv, coords, n, gx, gy, gz);
+  double scale = 0.0;
+  for (index_t j = 0; j < n; ++j) {
+    scale += gx[j];
+    scale += gy[j];
+    scale += gz[j];
+  }
+  scale /= static_cast<double>(3 * n);
   double x[3] = {pv[0], pv[1], pv[2]};
   double xt[3], g[3];
   rho_gradients(x, coords, n, q, gx, gy, gz);
-  const double total0 = star_total(q, gx, gy, gz, n, g);
+  double total = star_total(q, gx, gy, gz, n, g);
+  double worst = kInf;
+  for (index_t j = 0; j < n; ++j) worst = std::min(worst, q[j]);
+  if (worst <= 0.0) return false;
   // guard_limit = min(the star's smallest sine, guard_floor): the sine itself
-  // only of tets below the floor (in a polished mesh, hardly any)
-  double worst = kInf, guard_limit = p.guard_floor;
+  // only of tets below the floor (in a polished mesh, hardly any).  A tet at
+  // least at the floor by the squares is at least at any lower limit (they
+  // are monotone in it), so only the others are tested in turn.
+  double guard_limit = p.guard_floor;
+  const bool by_verdicts = guard_limit > 0.0;
+  if (by_verdicts) sine_verdicts(x, coords, n, guard_limit, q);
   for (index_t j = 0; j < n; ++j) {
-    worst = std::min(worst, q[j]);
+    if (by_verdicts && q[j] == 1.0) continue;
     const double* pa = points[link[3 * j]];
     const double* pb = points[link[3 * j + 1]];
     const double* pc = points[link[3 * j + 2]];
@@ -256,8 +282,6 @@ bool polish_vertex(Points points, Tets tets, Stars stars, index_t v,
       guard_limit = std::min(guard_limit, corner_min_sine(x, pa, pb, pc));
     }
   }
-  double total = total0;
-  if (worst <= 0.0) return false;
   const double limit = std::min(worst, p.floor);
   auto corners = [link](index_t j, index_t& a, index_t& b, index_t& c) {
     a = link[3 * j];
