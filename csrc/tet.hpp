@@ -140,15 +140,18 @@ inline double edge_length(const double* a, const double* b) {
 }
 
 // Smallest sine of the six dihedral angles over that of the regular tet:
-// sin(theta_e) = 3 |V| l_e / (2 A_i A_j); signed, negative when inverted.
-inline double corner_min_sine(const double* p0, const double* p1, const double* p2,
-                              const double* p3) {
+// sin(theta_e) = 3 |V| l_e / (2 A_i A_j); signed, negative when inverted; 0
+// when a face is flat (a select: a loop over tets calling this vectorises).
+__attribute__((always_inline)) inline double corner_min_sine(const double* p0,
+                                                             const double* p1,
+                                                             const double* p2,
+                                                             const double* p3) {
   const double vol6 = corner_volume6(p0, p1, p2, p3);
   const double a0 = doubled_area(p1, p2, p3);
   const double a1 = doubled_area(p0, p2, p3);
   const double a2 = doubled_area(p0, p1, p3);
   const double a3 = doubled_area(p0, p1, p2);
-  if (a0 <= 0.0 || a1 <= 0.0 || a2 <= 0.0 || a3 <= 0.0) return 0.0;
+  const bool flat = (a0 <= 0.0) | (a1 <= 0.0) | (a2 <= 0.0) | (a3 <= 0.0);
   const double v = std::fabs(vol6);
   double best = v * edge_length(p2, p3) / (a0 * a1);
   best = std::min(best, v * edge_length(p1, p3) / (a0 * a2));
@@ -157,7 +160,7 @@ inline double corner_min_sine(const double* p0, const double* p1, const double* 
   best = std::min(best, v * edge_length(p0, p2) / (a1 * a3));
   best = std::min(best, v * edge_length(p0, p1) / (a2 * a3));
   best /= 2.0 * std::sqrt(2.0) / 3.0;
-  return vol6 > 0 ? best : -best;
+  return flat ? 0.0 : (vol6 > 0 ? best : -best);
 }
 
 // Whether corner_min_sine(p0, p1, p2, p3) >= g, for the guards: for a positive
@@ -202,7 +205,7 @@ inline double corner_mean_ratio(const double* p0, const double* p1, const double
   return vol > 0 ? q : -q;
 }
 
-inline double signed_rho(const double* p0, const double* p1, const double* p2,
+__attribute__((always_inline)) inline double signed_rho(const double* p0, const double* p1, const double* p2,
                          const double* p3) {
   double d;
   const double q = radius_ratio_and_volume(p0, p1, p2, p3, d);
@@ -227,7 +230,8 @@ inline double corner_quality(int metric, const double* p0, const double* p1,
 // normal m has dA/dx = (p - q) x m / (2 |m|).  Then rho = 3 D / (2 S R) and
 // grad rho = rho (D'/D - S'/S - R'/R).  Returns -1 (and a zero gradient) when
 // the tet is flat or inverted (kernels.rho_and_gradient).
-inline double rho_and_gradient(const double* x, const double* pa, const double* pb,
+// always inlined: the polish's loop over a star vectorises only then
+__attribute__((always_inline)) inline double rho_and_gradient(const double* x, const double* pa, const double* pb,
                                const double* pc, double* grad) {
   const double ax = pa[0] - x[0], ay = pa[1] - x[1], az = pa[2] - x[2];
   const double bx = pb[0] - x[0], by = pb[1] - x[1], bz = pb[2] - x[2];
@@ -236,8 +240,6 @@ inline double rho_and_gradient(const double* x, const double* pa, const double* 
   const double cax = cy * az - cz * ay, cay = cz * ax - cx * az, caz = cx * ay - cy * ax;
   const double abx = ay * bz - az * by, aby = az * bx - ax * bz, abz = ax * by - ay * bx;
   const double d = ax * bcx + ay * bcy + az * bcz;
-  grad[0] = grad[1] = grad[2] = 0.0;
-  if (!(d > 0.0)) return -1.0;
   const double gx = bcx + cax + abx, gy = bcy + cay + aby, gz = bcz + caz + abz;
   const double la = ax * ax + ay * ay + az * az;
   const double lb = bx * bx + by * by + bz * bz;
@@ -251,7 +253,6 @@ inline double rho_and_gradient(const double* x, const double* pa, const double* 
   const double nca = std::sqrt(cax * cax + cay * cay + caz * caz);
   const double ng = std::sqrt(gx * gx + gy * gy + gz * gz);
   const double s = 0.5 * (nab + nbc + nca + ng);
-  if (r <= 0.0 || s <= 0.0 || nab <= 0.0 || nbc <= 0.0 || nca <= 0.0) return -1.0;
   const double rho = std::min(3.0 * d / (2.0 * s * r), 1.0);
   const double wu = (gx * ux + gy * uy + gz * uz) / (2.0 * d);
   const double fr = (2.0 * wu - 1.0) / (r * r);  // dR/dx / R = u * fr
@@ -266,10 +267,16 @@ inline double rho_and_gradient(const double* x, const double* pa, const double* 
   sy += ((cz - az) * cax - (cx - ax) * caz) / nca;
   sz += ((cx - ax) * cay - (cy - ay) * cax) / nca;
   const double inv_s = 0.5 / s;  // dA = (p - q) x m / (2 |m|)
-  grad[0] = rho * (-gx / d - sx * inv_s - ux * fr);
-  grad[1] = rho * (-gy / d - sy * inv_s - uy * fr);
-  grad[2] = rho * (-gz / d - sz * inv_s - uz * fr);
-  return rho;
+  // selects, not early returns, so that a loop over a star's tets vectorises
+  // (-fno-trapping-math lets the discarded lanes divide by zero); a flat or
+  // inverted tet (d <= 0, then nothing else is looked at) gives -1 and a zero
+  // gradient, as do the degenerate ones
+  const bool bad = !(d > 0.0) ||
+                   (r <= 0.0 || s <= 0.0 || nab <= 0.0 || nbc <= 0.0 || nca <= 0.0);
+  grad[0] = bad ? 0.0 : rho * (-gx / d - sx * inv_s - ux * fr);
+  grad[1] = bad ? 0.0 : rho * (-gy / d - sy * inv_s - uy * fr);
+  grad[2] = bad ? 0.0 : rho * (-gz / d - sz * inv_s - uz * fr);
+  return bad ? -1.0 : rho;
 }
 
 // The corners of tet t other than local k, ordered so that (corner k, a, b, c)
