@@ -18,6 +18,7 @@
 #include <limits>
 #include <vector>
 
+#include "lanes.hpp"
 #include "parallel.hpp"
 #include "tet.hpp"
 
@@ -35,51 +36,101 @@ struct Link {
   index_t a, b, c;
 };
 
-// Fill link[0..n) for vertex v; return the star size.
-index_t gather_link(Tets tets, Vec<const index_t> indptr, Vec<const index_t> indices,
-                    index_t v, std::vector<Link>& link) {
+// A vertex's link, its coordinates by component and scratch for the lane
+// loops (lanes.hpp), one per thread.
+struct Scratch {
+  std::vector<Link> link;
+  std::vector<double> rho;
+  std::vector<double> buf;
+  index_t n = 0;
+  // c[0..9): a, b, c by component; t: per lane figures
+  double* c[9];
+  double* t[10];
+};
+
+// Fill s.link[0..n) for vertex v and gather its coordinates; n = star size.
+void gather_link(Points points, Tets tets, Vec<const index_t> indptr,
+                 Vec<const index_t> indices, index_t v, Scratch& s) {
   const index_t start = indptr[v], n = indptr[v + 1] - start;
-  if (static_cast<index_t>(link.size()) < n) link.resize(static_cast<std::size_t>(n));
+  s.n = n;
+  if (static_cast<index_t>(s.link.size()) < n) s.link.resize(static_cast<std::size_t>(n));
+  constexpr int arrays = 19;
+  if (static_cast<index_t>(s.buf.size()) < arrays * n)
+    s.buf.resize(static_cast<std::size_t>(arrays * n));
+  double* buf = s.buf.data();
+  for (int r = 0; r < 9; ++r) s.c[r] = buf + r * n;
+  for (int r = 0; r < 10; ++r) s.t[r] = buf + (9 + r) * n;
   for (index_t j = 0; j < n; ++j) {
     const index_t t = indices[start + j];
     int k = 0;
     while (tets[t][k] != v) ++k;
-    Link& l = link[static_cast<std::size_t>(j)];
+    Link& l = s.link[static_cast<std::size_t>(j)];
     others_of(tets, t, k, l.a, l.b, l.c);
+    const double* p[3] = {points[l.a], points[l.b], points[l.c]};
+    for (int e = 0; e < 3; ++e) {
+      s.c[3 * e][j] = p[e][0];
+      s.c[3 * e + 1][j] = p[e][1];
+      s.c[3 * e + 2][j] = p[e][2];
+    }
   }
-  return n;
+}
+
+// The lane loops take every array as its own restrict parameter: GCC proves
+// them apart only so (else it wants more run-time alias checks than it makes).
+#define ODT_LINK_ARGS                                                              \
+  const double* __restrict c0, const double* __restrict c1,                        \
+      const double* __restrict c2, const double* __restrict c3,                    \
+      const double* __restrict c4, const double* __restrict c5,                    \
+      const double* __restrict c6, const double* __restrict c7,                    \
+      const double* __restrict c8
+#define ODT_LINK_OF(s) \
+  s.c[0], s.c[1], s.c[2], s.c[3], s.c[4], s.c[5], s.c[6], s.c[7], s.c[8]
+
+// Formula (5)'s terms per link triangle: the volume / 6 and the gradient's.
+ODT_LANES
+void uniform_terms(const double* x, index_t n, ODT_LINK_ARGS, double* __restrict om,
+                   double* __restrict tx, double* __restrict ty, double* __restrict tz) {
+  const double vx = x[0], vy = x[1], vz = x[2];
+  for (index_t j = 0; j < n; ++j) {
+    const double ax = c0[j] - vx, ay = c1[j] - vy, az = c2[j] - vz;
+    const double bx = c3[j] - vx, by = c4[j] - vy, bz = c5[j] - vz;
+    const double cx = c6[j] - vx, cy = c7[j] - vy, cz = c8[j] - vz;
+    om[j] = (ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) +
+             az * (bx * cy - by * cx)) /
+            6.0;
+    // grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
+    const double ux = bx - ax, uy = by - ay, uz = bz - az;
+    const double wx = cx - ax, wy = cy - ay, wz = cz - az;
+    double sq = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz;
+    sq += cx * cx + cy * cy + cz * cz;
+    tx[j] = (uz * wy - uy * wz) * sq / 6.0;
+    ty[j] = (ux * wz - uz * wx) * sq / 6.0;
+    tz[j] = (uy * wx - ux * wy) * sq / 6.0;
+  }
 }
 
 // Formula (5)'s step d (relative to x) and the star's bounding box relative to
 // x; false when the star has no positive volume.  The arithmetic of odt.py's
-// _sweep_vertex, in its order.
-bool uniform_step(Points points, const std::vector<Link>& link, index_t n,
-                  const double* x, double d[3], double lo[3], double hi[3]) {
+// _sweep_vertex, in its order (the sums run over the lanes' terms in star
+// order).
+bool uniform_step(const double* x, Scratch& s, double d[3], double lo[3], double hi[3]) {
+  double* const* t = s.t;
+  uniform_terms(x, s.n, ODT_LINK_OF(s), t[0], t[1], t[2], t[3]);
   const double vx = x[0], vy = x[1], vz = x[2];
   double omega = 0.0, gx = 0.0, gy = 0.0, gz = 0.0;
   for (int c = 0; c < 3; ++c) {
     lo[c] = std::numeric_limits<double>::infinity();
     hi[c] = -std::numeric_limits<double>::infinity();
   }
-  for (index_t j = 0; j < n; ++j) {
-    const Link& l = link[static_cast<std::size_t>(j)];
-    const double* pa = points[l.a];
-    const double* pb = points[l.b];
-    const double* pc = points[l.c];
-    const double ax = pa[0] - vx, ay = pa[1] - vy, az = pa[2] - vz;
-    const double bx = pb[0] - vx, by = pb[1] - vy, bz = pb[2] - vz;
-    const double cx = pc[0] - vx, cy = pc[1] - vy, cz = pc[2] - vz;
-    omega += (ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) +
-              az * (bx * cy - by * cx)) /
-             6.0;
-    // grad_v V = -(b - a) x (c - a) / 6: away from face (a, b, c)
-    const double ux = bx - ax, uy = by - ay, uz = bz - az;
-    const double wx = cx - ax, wy = cy - ay, wz = cz - az;
-    double s = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz;
-    s += cx * cx + cy * cy + cz * cz;
-    gx += (uz * wy - uy * wz) * s / 6.0;
-    gy += (ux * wz - uz * wx) * s / 6.0;
-    gz += (uy * wx - ux * wy) * s / 6.0;
+  double* const* c = s.c;
+  for (index_t j = 0; j < s.n; ++j) {
+    omega += t[0][j];
+    gx += t[1][j];
+    gy += t[2][j];
+    gz += t[3][j];
+    const double ax = c[0][j] - vx, ay = c[1][j] - vy, az = c[2][j] - vz;
+    const double bx = c[3][j] - vx, by = c[4][j] - vy, bz = c[5][j] - vz;
+    const double cx = c[6][j] - vx, cy = c[7][j] - vy, cz = c[8][j] - vz;
     lo[0] = std::min(lo[0], std::min(ax, std::min(bx, cx)));
     hi[0] = std::max(hi[0], std::max(ax, std::max(bx, cx)));
     lo[1] = std::min(lo[1], std::min(ay, std::min(by, cy)));
@@ -92,6 +143,44 @@ bool uniform_step(Points points, const std::vector<Link>& link, index_t n,
   d[1] = -gy / (2.0 * omega);
   d[2] = -gz / (2.0 * omega);
   return true;
+}
+
+// At y: ok[j] = 1 where tet (y, a_j, b_j, c_j) is legal (six times its volume
+// above 6 VOLUME_EPS l^3, l its longest edge), else 0; with Rho, its radius
+// ratio into q[j].
+template <bool Rho>
+inline void legal_loop(const double* y, index_t n, ODT_LINK_ARGS, double* __restrict ok,
+                       double* __restrict q) {
+  for (index_t j = 0; j < n; ++j) {
+    const double a[3] = {c0[j], c1[j], c2[j]};
+    const double b[3] = {c3[j], c4[j], c5[j]};
+    const double cc[3] = {c6[j], c7[j], c8[j]};
+    const double vol6 = corner_volume6(y, a, b, cc);
+    const double l2 = longest_edge2(y, a, b, cc);
+    ok[j] = vol6 <= 6.0 * VOLUME_EPS * (l2 * std::sqrt(l2)) ? 0.0 : 1.0;  // l^3
+    if constexpr (Rho) q[j] = corner_radius_ratio(y, a, b, cc);
+  }
+}
+
+ODT_LANES
+void legal_lanes_rho(const double* y, index_t n, ODT_LINK_ARGS, double* __restrict ok,
+                     double* __restrict q) {
+  legal_loop<true>(y, n, c0, c1, c2, c3, c4, c5, c6, c7, c8, ok, q);
+}
+
+ODT_LANES
+void legal_lanes_only(const double* y, index_t n, ODT_LINK_ARGS, double* __restrict ok) {
+  legal_loop<false>(y, n, c0, c1, c2, c3, c4, c5, c6, c7, c8, ok, nullptr);
+}
+
+// t[0][j]: whether the link's tet j is legal at y; with rho, t[1][j] its
+// radius ratio there.
+void legal_lanes(const double* y, Scratch& s, bool rho) {
+  if (rho) {
+    legal_lanes_rho(y, s.n, ODT_LINK_OF(s), s.t[0], s.t[1]);
+  } else {
+    legal_lanes_only(y, s.n, ODT_LINK_OF(s), s.t[0]);
+  }
 }
 
 // Gradient and Hessian of E(y) = sum_j rho_j |T_j|(y) L_j(y) / 20 at y = x + d
@@ -172,10 +261,11 @@ bool solve_spd(const double h[6], const double r[3], double s[3]) {
 // The weighted minimiser's step d (relative to x) by Newton's method from x;
 // false when the star has no positive volume or the first Hessian is not
 // positive definite.  Also the box as uniform_step gives it.
-bool weighted_step(Points points, const std::vector<Link>& link, index_t n,
-                   const double* x, const double* rho, double d[3], double lo[3],
-                   double hi[3]) {
-  if (!uniform_step(points, link, n, x, d, lo, hi)) return false;  // the box
+bool weighted_step(Points points, Scratch& sc, const double* x, const double* rho,
+                   double d[3], double lo[3], double hi[3]) {
+  const std::vector<Link>& link = sc.link;
+  const index_t n = sc.n;
+  if (!uniform_step(x, sc, d, lo, hi)) return false;  // the box
   double scale2 = 0.0;
   for (int c = 0; c < 3; ++c) scale2 = std::max(scale2, (hi[c] - lo[c]) * (hi[c] - lo[c]));
   d[0] = d[1] = d[2] = 0.0;
@@ -195,30 +285,31 @@ bool weighted_step(Points points, const std::vector<Link>& link, index_t n,
 
 // The ODT step of vertex v (relative to x) and its star's box: formula (5)
 // when density is empty, else the weighted minimiser; false when the vertex
-// stays.  link and rho are the caller's scratch; n gets the star's size.
+// stays.  sc is the caller's scratch; it gets v's link.
 bool vertex_step(Points points, Tets tets, Vec<const index_t> indptr,
                  Vec<const index_t> indices, Vec<const double> density, index_t v,
-                 std::vector<Link>& link, std::vector<double>& rho, index_t& n,
-                 double d[3], double lo[3], double hi[3]) {
-  n = gather_link(tets, indptr, indices, v, link);
+                 Scratch& sc, double d[3], double lo[3], double hi[3]) {
+  gather_link(points, tets, indptr, indices, v, sc);
   const double* x = points[v];
-  if (density.n == 0) return uniform_step(points, link, n, x, d, lo, hi);
+  if (density.n == 0) return uniform_step(x, sc, d, lo, hi);
+  const index_t n = sc.n;
+  std::vector<double>& rho = sc.rho;
   if (static_cast<index_t>(rho.size()) < n) rho.resize(static_cast<std::size_t>(n));
   const index_t start = indptr[v];
   for (index_t j = 0; j < n; ++j) rho[static_cast<std::size_t>(j)] = density[indices[start + j]];
-  return weighted_step(points, link, n, x, rho.data(), d, lo, hi);
+  return weighted_step(points, sc, x, rho.data(), d, lo, hi);
 }
 
 // One vertex: its step, the container test, volumes, optional guard (odt.py's
 // _sweep_vertex).  Moves points[v] in place when legal; returns the outcome.
 std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
                          Vec<const index_t> indices, Vec<const double> density,
-                         index_t v, const SweepOptions& opts, std::vector<Link>& link,
-                         std::vector<double>& rho) {
-  index_t n = 0;
+                         index_t v, const SweepOptions& opts, Scratch& sc) {
   double d[3], lo[3], hi[3];
-  if (!vertex_step(points, tets, indptr, indices, density, v, link, rho, n, d, lo, hi))
+  if (!vertex_step(points, tets, indptr, indices, density, v, sc, d, lo, hi))
     return STAYED;
+  const index_t n = sc.n;
+  const std::vector<Link>& link = sc.link;
   double* x = points[v];
   const double vx = x[0], vy = x[1], vz = x[2];
   // step 2a: the container (bounding box of the star's outer vertices)
@@ -229,11 +320,9 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
   // guarded move is shortened (1/2, 1/4, 1/8 of the step) before it is refused
   double q_before = std::numeric_limits<double>::infinity();
   if (opts.use_guard) {
-    for (index_t j = 0; j < n; ++j) {
-      const Link& l = link[static_cast<std::size_t>(j)];
-      q_before = std::min(q_before,
-                          corner_radius_ratio(x, points[l.a], points[l.b], points[l.c]));
-    }
+    const double here[3] = {vx, vy, vz};
+    legal_lanes(here, sc, true);
+    for (index_t j = 0; j < n; ++j) q_before = std::min(q_before, sc.t[1][j]);
   }
   auto corners = [&link](index_t j, index_t& a, index_t& b, index_t& c) {
     const Link& l = link[static_cast<std::size_t>(j)];
@@ -251,21 +340,16 @@ std::int8_t sweep_vertex(Points points, Tets tets, Vec<const index_t> indptr,
     x_new[1] = vy + frac * d[1];
     x_new[2] = vz + frac * d[2];
     double q_after = std::numeric_limits<double>::infinity();
+    legal_lanes(x_new, sc, opts.use_guard);
     bool legal = true;
     for (index_t j = 0; j < n; ++j) {
-      const Link& l = link[static_cast<std::size_t>(j)];
-      const double* pa = points[l.a];
-      const double* pb = points[l.b];
-      const double* pc = points[l.c];
-      const double vol6 = corner_volume6(x_new, pa, pb, pc);
-      const double l2 = longest_edge2(x_new, pa, pb, pc);
-      if (vol6 <= 6.0 * VOLUME_EPS * (l2 * std::sqrt(l2))) {  // l^3: pow cost 5 %
+      if (sc.t[0][j] == 0.0) {
         if (attempt == 0) return ILLEGAL;
         q_after = -1.0;
         legal = false;
         break;
       }
-      if (opts.use_guard) q_after = std::min(q_after, corner_radius_ratio(x_new, pa, pb, pc));
+      if (opts.use_guard) q_after = std::min(q_after, sc.t[1][j]);
     }
     const bool ok =
         legal && (!opts.use_guard || q_after >= std::min(q_before, opts.guard)) &&
@@ -294,10 +378,9 @@ void odt_sweep(Points points, Tets tets, Vec<const index_t> indptr,
     parallel_for(
         class_ptr[c], class_ptr[c + 1], opts.threads,
         [&](index_t i) {
-          thread_local std::vector<Link> link;
-          thread_local std::vector<double> rho;
-          outcome[i] = sweep_vertex(points, tets, indptr, indices, density, class_idx[i],
-                                    opts, link, rho);
+          thread_local Scratch sc;
+          outcome[i] =
+              sweep_vertex(points, tets, indptr, indices, density, class_idx[i], opts, sc);
         },
         256);
   }
@@ -309,13 +392,10 @@ void odt_targets(Points points, Tets tets, Vec<const index_t> indptr,
   parallel_for(
       0, vertex_idx.n, threads,
       [&](index_t i) {
-        thread_local std::vector<Link> link;
-        thread_local std::vector<double> rho;
+        thread_local Scratch sc;
         const index_t v = vertex_idx[i];
-        index_t n = 0;
         double d[3] = {0.0, 0.0, 0.0}, lo[3], hi[3];
-        const bool ok =
-            vertex_step(points, tets, indptr, indices, density, v, link, rho, n, d, lo, hi);
+        const bool ok = vertex_step(points, tets, indptr, indices, density, v, sc, d, lo, hi);
         for (int c = 0; c < 3; ++c) out[3 * i + c] = points[v][c] + (ok ? d[c] : 0.0);
       },
       256);
