@@ -48,7 +48,7 @@ struct CornerBlock {
 // min sine and their minimum, lane by lane the same bits (the mean ratio's
 // cbrt is a library call: the caller keeps a plain loop for it).
 template <int Metric>
-inline void block_loop(const CornerBlock& b, double* __restrict out) {
+__attribute__((always_inline)) inline void block_loop(const CornerBlock& b, double* __restrict out) {
   for (index_t i = 0; i < b.n; ++i) {
     const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
     const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};

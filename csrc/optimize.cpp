@@ -17,6 +17,7 @@
 #include <cmath>
 #include <vector>
 
+#include "lanes.hpp"
 #include "parallel.hpp"
 #include "tet.hpp"
 
@@ -24,13 +25,109 @@ namespace odt {
 
 namespace {
 
-// Raise the minimum quality of v's star.  qual, grads (3 per tet) and guard_q
-// are scratch of at least the star's size.  With guard >= 0 a step is taken
+// A star's tets by component, corners in each tet's own order (the metrics'
+// bits depend on it), with the moving vertex's place: c[3 i + k][j] is
+// coordinate k of corner i of star tet j, at[j] (0.0 to 3.0) where v is.
+struct StarCorners {
+  static constexpr int kArrays = 13;  // doubles per star tet
+  double* c[12];
+  double* at;
+  index_t n;
+  void gather(Points points, Tets tets, Vec<const index_t> indices, index_t start,
+              index_t stop, index_t v, double* buf) {
+    n = stop - start;
+    for (int r = 0; r < 12; ++r) c[r] = buf + r * n;
+    at = buf + 12 * n;
+    for (index_t j = 0; j < n; ++j) {
+      const index_t* q = tets[indices[start + j]];
+      for (int i = 0; i < 4; ++i) {
+        const double* p = points[q[i]];
+        c[3 * i][j] = p[0];
+        c[3 * i + 1][j] = p[1];
+        c[3 * i + 2][j] = p[2];
+        if (q[i] == v) at[j] = static_cast<double>(i);
+      }
+    }
+  }
+};
+
+// qual[j] = tet_quality_at(star tet j, v at x) for the radius ratio, the min
+// sine and their minimum (lanes.hpp; the mean ratio's cbrt stays scalar).
+template <int Metric>
+__attribute__((always_inline)) inline void star_loop(const double* x, index_t n, const double* const* c,
+                      const double* __restrict at, double* __restrict qual) {
+  const double* __restrict c0 = c[0];
+  const double* __restrict c1 = c[1];
+  const double* __restrict c2 = c[2];
+  const double* __restrict c3 = c[3];
+  const double* __restrict c4 = c[4];
+  const double* __restrict c5 = c[5];
+  const double* __restrict c6 = c[6];
+  const double* __restrict c7 = c[7];
+  const double* __restrict c8 = c[8];
+  const double* __restrict c9 = c[9];
+  const double* __restrict c10 = c[10];
+  const double* __restrict c11 = c[11];
+  const double x0 = x[0], x1 = x[1], x2 = x[2];
+  for (index_t j = 0; j < n; ++j) {
+    // every load first, then selects (a load under a condition is a branch)
+    const double w = at[j];
+    const double q[12] = {c0[j], c1[j], c2[j], c3[j], c4[j],  c5[j],
+                          c6[j], c7[j], c8[j], c9[j], c10[j], c11[j]};
+    const double p0[3] = {w == 0.0 ? x0 : q[0], w == 0.0 ? x1 : q[1],
+                          w == 0.0 ? x2 : q[2]};
+    const double p1[3] = {w == 1.0 ? x0 : q[3], w == 1.0 ? x1 : q[4],
+                          w == 1.0 ? x2 : q[5]};
+    const double p2[3] = {w == 2.0 ? x0 : q[6], w == 2.0 ? x1 : q[7],
+                          w == 2.0 ? x2 : q[8]};
+    const double p3[3] = {w == 3.0 ? x0 : q[9], w == 3.0 ? x1 : q[10],
+                          w == 3.0 ? x2 : q[11]};
+    if constexpr (Metric == RADIUS_RATIO) {
+      qual[j] = signed_rho(p0, p1, p2, p3);
+    } else if constexpr (Metric == DIHEDRAL) {
+      qual[j] = corner_min_sine(p0, p1, p2, p3);
+    } else {
+      qual[j] = std::min(corner_min_sine(p0, p1, p2, p3), signed_rho(p0, p1, p2, p3));
+    }
+  }
+}
+
+ODT_LANES
+void star_lanes(const double* x, index_t n, const double* const* c,
+                const double* __restrict at, int metric, double* __restrict qual) {
+  if (metric == RADIUS_RATIO) {
+    star_loop<RADIUS_RATIO>(x, n, c, at, qual);
+  } else if (metric == DIHEDRAL) {
+    star_loop<DIHEDRAL>(x, n, c, at, qual);
+  } else {
+    star_loop<COMBINED>(x, n, c, at, qual);
+  }
+}
+
+// star_min over the gathered star: each tet's value into qual, the minimum in
+// star order.
+double gathered_min(Points points, Tets tets, Vec<const index_t> indices,
+                    index_t start, index_t stop, index_t v, const double* x,
+                    int metric, const StarCorners& star, double* qual) {
+  if (metric == MEAN_RATIO) {
+    return star_min(points, tets, indices, start, stop, v, x, metric, qual);
+  }
+  star_lanes(x, star.n, star.c, star.at, metric, qual);
+  double worst = kInf;
+  for (index_t j = 0; j < star.n; ++j) {
+    if (qual[j] < worst) worst = qual[j];
+  }
+  return worst;
+}
+
+// Raise the minimum quality of v's star.  qual, grads (3 per tet), guard_q and
+// corners (StarCorners::kArrays per tet) are scratch of at least the star's
+// size.  With guard >= 0 a step is taken
 // only if the star's minimum of that metric stays at least min(its old value,
 // guard_floor).  Returns whether v moved.
 bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
                      const OptimizeParams& p, const Slide& slide, double* qual,
-                     double* grads, double* guard_q) {
+                     double* grads, double* guard_q, double* corners) {
   const Vec<const index_t> indices = stars.indices;
   const index_t start = stars.indptr[v], stop = stars.indptr[v + 1];
   if (stop == start) return false;
@@ -39,12 +136,14 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
   const double scale = star_scale(points, tets, indices, start, stop, v);
   const double fd = 1e-6 * scale;
   double step = 0.05 * scale;
-  double q0 = star_min(points, tets, indices, start, stop, v, x, p.metric, qual);
+  StarCorners star;
+  star.gather(points, tets, indices, start, stop, v, corners);
+  double q0 = gathered_min(points, tets, indices, start, stop, v, x, p.metric, star, qual);
   if (q0 <= 0.0) return false;  // an inverted or flat star is not ours to repair
   double guard_limit = -kInf;
   if (p.guard >= 0) {
     guard_limit = std::min(
-        star_min(points, tets, indices, start, stop, v, x, p.guard, guard_q),
+        gathered_min(points, tets, indices, start, stop, v, x, p.guard, star, guard_q),
         p.guard_floor);
   }
   const double window_max =
@@ -129,11 +228,10 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
       xt[1] = x[1] + trial * z1;
       xt[2] = x[2] + trial * z2;
       const double qn =
-          star_min(points, tets, indices, start, stop, v, xt, p.metric, qual);
+          gathered_min(points, tets, indices, start, stop, v, xt, p.metric, star, qual);
       if (qn > q0 + 1e-12 && within_cap(slide, v, xt) &&
-          (p.guard < 0 ||
-           star_min(points, tets, indices, start, stop, v, xt, p.guard, guard_q) >=
-               guard_limit) &&
+          (p.guard < 0 || gathered_min(points, tets, indices, start, stop, v, xt,
+                                       p.guard, star, guard_q) >= guard_limit) &&
           keeps_window(points, tets, indices, start, stop, v, xt, p.window, window_max)) {
         x[0] = xt[0];
         x[1] = xt[1];
@@ -148,7 +246,7 @@ bool optimize_vertex(Points points, Tets tets, Stars stars, index_t v,
     improved_any = true;
     step = std::min(2.0 * trial, 0.2 * scale);
     // qual must hold the accepted position's values for the next active set
-    q0 = star_min(points, tets, indices, start, stop, v, x, p.metric, qual);
+    q0 = gathered_min(points, tets, indices, start, stop, v, x, p.metric, star, qual);
   }
   if (improved_any) {
     points[v][0] = x[0];
@@ -172,10 +270,11 @@ index_t optimize_vertices(Points points, Tets tets, Stars stars, Classes classes
     parallel_for(
         classes.class_ptr[c], classes.class_ptr[c + 1], threads,
         [&](index_t i) {
-          double* scratch = thread_scratch<double>(5 * max_star);
+          double* scratch =
+              thread_scratch<double>((5 + StarCorners::kArrays) * max_star);
           moved[static_cast<std::size_t>(i)] = optimize_vertex(
               points, tets, stars, classes.class_idx[i], params, slide, scratch,
-              scratch + max_star, scratch + 4 * max_star);
+              scratch + max_star, scratch + 4 * max_star, scratch + 5 * max_star);
         },
         kVerticesPerThread);
   }

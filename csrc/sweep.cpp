@@ -149,7 +149,7 @@ bool uniform_step(const double* x, Scratch& s, double d[3], double lo[3], double
 // above 6 VOLUME_EPS l^3, l its longest edge), else 0; with Rho, its radius
 // ratio into q[j].
 template <bool Rho>
-inline void legal_loop(const double* y, index_t n, ODT_LINK_ARGS, double* __restrict ok,
+__attribute__((always_inline)) inline void legal_loop(const double* y, index_t n, ODT_LINK_ARGS, double* __restrict ok,
                        double* __restrict q) {
   for (index_t j = 0; j < n; ++j) {
     const double a[3] = {c0[j], c1[j], c2[j]};
