@@ -20,6 +20,7 @@
 
 #include "lanes.hpp"
 #include "parallel.hpp"
+#include "prefetch.hpp"
 #include "tet.hpp"
 
 namespace odt {
@@ -379,6 +380,7 @@ void odt_sweep(Points points, Tets tets, Vec<const index_t> indptr,
         class_ptr[c], class_ptr[c + 1], opts.threads,
         [&](index_t i) {
           thread_local Scratch sc;
+          prefetch_ahead(points, tets, indptr, indices, class_idx, i, class_ptr[c + 1]);
           outcome[i] =
               sweep_vertex(points, tets, indptr, indices, density, class_idx[i], opts, sc);
         },
