@@ -1,8 +1,13 @@
-// Binding of the text parser (parse.cpp) for fastio.py's ASCII blocks.
-// Registered by bindings.cpp's NB_MODULE.
+// Bindings of the text parser (parse.cpp) for fastio's ASCII blocks and of
+// base64 (base64.cpp) for its .vtu arrays.  Registered by bindings.cpp's
+// NB_MODULE.
+#include <Python.h>
+
+#include <cstdint>
 #include <utility>
 #include <vector>
 
+#include "base64.hpp"
 #include "bind_util.hpp"
 #include "parse.hpp"
 
@@ -31,6 +36,32 @@ nb::object parse_into_array(const nb::bytes& text, int threads, Parse parse) {
   return owned_array(std::move(values));
 }
 
+using Bytes1D = In<std::uint8_t, nb::ndim<1>>;
+
+// The characters of a bytes or an ASCII str without a copy; false for a str
+// with other characters (base64.b64decode raises on those).
+bool text_of(const nb::handle& text, const char*& data, std::size_t& size) {
+  if (PyBytes_Check(text.ptr())) {
+    data = PyBytes_AS_STRING(text.ptr());
+    size = static_cast<std::size_t>(PyBytes_GET_SIZE(text.ptr()));
+    return true;
+  }
+  if (PyUnicode_Check(text.ptr()) && PyUnicode_IS_ASCII(text.ptr())) {
+    data = static_cast<const char*>(PyUnicode_DATA(text.ptr()));
+    size = static_cast<std::size_t>(PyUnicode_GET_LENGTH(text.ptr()));
+    return true;
+  }
+  if (PyUnicode_Check(text.ptr())) return false;
+  throw nb::type_error("expected bytes or str");
+}
+
+// A new bytes object of n bytes, to be filled before anyone else sees it.
+nb::bytes new_bytes(std::size_t n, char*& data) {
+  nb::bytes out(nullptr, n);
+  data = PyBytes_AS_STRING(out.ptr());
+  return out;
+}
+
 }  // namespace
 
 void bind_io(nb::module_& m) {
@@ -45,4 +76,52 @@ void bind_io(nb::module_& m) {
       "Whitespace-separated numbers of text as float64 (or int64 with ints), as "
       "np.fromstring(text, sep=' ') gives them; None at a token that is not one "
       "(a hex float, an integer with a point, ...).");
+
+  m.def(
+      "b64encode",
+      [](const Bytes1D& data, int threads) {
+        require(threads >= 1, "b64encode: threads must be >= 1");
+        char* out;
+        nb::bytes text = new_bytes(odt::b64_encoded_size(data.shape(0)), out);
+        {
+          nb::gil_scoped_release release;
+          odt::b64_encode(data.data(), data.shape(0), out, threads);
+        }
+        return text;
+      },
+      nb::arg("data"), nb::arg("threads"),
+      "base64.b64encode of a uint8 array's bytes, on `threads` threads.");
+  m.def(
+      "b64decode",
+      [](const nb::handle& text) -> nb::object {
+        const char* data;
+        std::size_t size;
+        if (!text_of(text, data, size)) return nb::none();
+        std::vector<std::uint8_t> out(size / 4 * 3 + 3);
+        std::ptrdiff_t n;
+        {
+          nb::gil_scoped_release release;  // bytes and str are immutable
+          n = odt::b64_decode_lenient(data, size, out.data());
+        }
+        if (n < 0) return nb::none();
+        return nb::bytes(reinterpret_cast<const char*>(out.data()),
+                         static_cast<std::size_t>(n));
+      },
+      nb::arg("text"),
+      "base64.b64decode(text) (bytes, or a str of ASCII characters); None where "
+      "it raises (a broken end, a str with other characters).");
+  m.def(
+      "b64_matches",
+      [](const nb::bytes& buf, std::size_t start, std::size_t stop,
+         const Bytes1D& expected, int threads) {
+        require(threads >= 1, "b64_matches: threads must be >= 1");
+        require(start <= stop && stop <= buf.size(), "b64_matches: range");
+        nb::gil_scoped_release release;
+        return odt::b64_matches(buf.c_str() + start, stop - start, expected.data(),
+                                expected.shape(0), threads);
+      },
+      nb::arg("buf"), nb::arg("start"), nb::arg("stop"), nb::arg("expected"),
+      nb::arg("threads"),
+      "Whether buf[start:stop] is exactly base64.b64encode(expected's bytes), "
+      "checked by decoding it.");
 }

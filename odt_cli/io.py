@@ -577,7 +577,8 @@ def write_mesh(
         raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
     os.close(fd)
     try:
-        if not _write_fast(tmp, out, file_format):
+        written = _write_fast(tmp, out, file_format)
+        if written is None:
             import meshio  # heavy; only for formats the fast path does not write
 
             with _quiet():
@@ -592,7 +593,7 @@ def write_mesh(
                     file_format=file_format,
                     **kwargs,
                 )
-        _check_written(Path(tmp), reader, mesh)
+        _check_written(Path(tmp), reader, mesh, written)
         os.chmod(tmp, mode)
         os.replace(tmp, p)
     except BaseException as err:
@@ -609,42 +610,62 @@ def write_mesh(
         raise
 
 
-def _write_fast(tmp: str, out: _Output, file_format: str) -> bool:
-    """Write with :mod:`odt_cli.fastio`; ``False`` if it leaves the mesh to meshio.
+def _write_fast(tmp: str, out: _Output, file_format: str) -> Any | None:
+    """Write with :mod:`odt_cli.fastio`; ``None`` if it leaves the mesh to meshio.
 
-    The fast writers check everything before writing a byte, so ``False`` means
+    The fast writers check everything before writing a byte, so ``None`` means
     nothing useful was written; meshio then writes (or refuses) as before.
+    Otherwise the writer's account of what it wrote is returned: ``True``, or an
+    object whose ``check(path)`` checks the file against it (see
+    :func:`_check_written`).
     """
     writer = fastio.WRITERS.get(file_format) if FAST_IO else None
     if writer is None:
-        return False
+        return None
     try:
-        writer(tmp, out.points, out.cells, out.cell_data, out.point_data)
+        written = writer(tmp, out.points, out.cells, out.cell_data, out.point_data)
     except fastio.Unsupported as err:
         logger.debug("fast %s writer left the mesh to meshio: %s", file_format, err)
-        return False
-    return True
+        return None
+    return True if written is None else written
 
 
-def _check_written(tmp: Path, reader: str, mesh: TetMesh) -> None:
-    """Read a freshly written file back; refuse it unless every point and tet is in."""
-    back = _read_fast(tmp, reader)
+def _check_written(tmp: Path, reader: str, mesh: TetMesh, written: Any) -> None:
+    """Refuse a freshly written file unless it holds every point and tet.
+
+    Where the writer gave an account of what it wrote (``.vtu``:
+    :class:`odt_cli.fastio.vtu.VtuWritten`), the file on disk is checked against
+    it: its XML parsed, every array decoded and compared with the array it was
+    written from, its length.  That proves what a full read-back proves, that
+    the file reads back to the mesh's arrays, at a tenth of the cost (1M tets:
+    0.35 s).  Any other file is read back whole.
+    """
+    counts: dict[str, int] | None = None
+    back = None
     try:
-        if back is None:
-            import meshio
+        if hasattr(written, "check"):
+            counts = written.check(tmp)
+        else:
+            back = _read_fast(tmp, reader)
+            if back is None:
+                import meshio
 
-            with _quiet():
-                back = meshio.read(tmp, file_format=reader)
+                with _quiet():
+                    back = meshio.read(tmp, file_format=reader)
     except (Exception, SystemExit) as err:
         detail = _reason(err) if isinstance(err, Exception) else "unreadable"
         raise MeshWriteError(
             f"the written {reader} file did not read back ({detail}); the output "
             "was not written"
         ) from None
-    n_tets = sum(len(b.data) for b in back.cells if b.type == "tetra")
-    if len(back.points) != mesh.n_points or n_tets != mesh.n_tets:
+    if counts is not None:
+        n_points, n_tets = written.n_points, counts.get("tetra", 0)
+    else:
+        n_points = len(back.points)
+        n_tets = sum(len(b.data) for b in back.cells if b.type == "tetra")
+    if n_points != mesh.n_points or n_tets != mesh.n_tets:
         raise MeshWriteError(
-            f"the written {reader} file did not read back whole ({len(back.points)} "
+            f"the written {reader} file did not read back whole ({n_points} "
             f"of {mesh.n_points} points, {n_tets} of {mesh.n_tets} tets); the output "
             "was not written"
         )

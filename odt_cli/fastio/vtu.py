@@ -7,11 +7,13 @@ import base64
 import sys
 import zlib
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Literal
 
 import numpy as np
 
+from ._b64 import b64_matches, b64decode, b64encode
 from ._text import (
     Array,
     RawBlock,
@@ -192,11 +194,11 @@ def _vtk_cells(
 
 def _decode(text: str, header: np.dtype[Any], dtype: np.dtype[Any]) -> Array:
     """meshio's ``read_uncompressed_binary``."""
-    raw = base64.b64decode(text)
+    raw = b64decode(text)
     nbytes = header.itemsize
     total = int(np.frombuffer(raw[:nbytes], header)[0])
     if len(raw) == nbytes:  # the header was encoded on its own (as VTK writes it)
-        raw = base64.b64decode(text[len(base64.b64encode(raw)) :])
+        raw = b64decode(text[len(base64.b64encode(raw)) :])
     else:
         raw = raw[nbytes:]
     if total > len(raw) or total % dtype.itemsize:
@@ -207,13 +209,13 @@ def _decode(text: str, header: np.dtype[Any], dtype: np.dtype[Any]) -> Array:
 def _inflate(text: str, header: np.dtype[Any], dtype: np.dtype[Any]) -> Array:
     """meshio's ``read_compressed_binary`` (zlib)."""
     nbytes = header.itemsize
-    head = base64.b64decode(text[: -(-nbytes // 3) * 4])[:nbytes]
+    head = b64decode(text[: -(-nbytes // 3) * 4])[:nbytes]
     n_blocks = int(np.frombuffer(head, header)[0])
     n_chars = -(-nbytes * (3 + n_blocks) // 3) * 4
-    sizes = np.frombuffer(base64.b64decode(text[:n_chars]), header)[3:]
+    sizes = np.frombuffer(b64decode(text[:n_chars]), header)[3:]
     if len(sizes) != n_blocks:
         raise Unsupported("compressed header")
-    data = base64.b64decode(text[n_chars:])
+    data = b64decode(text[n_chars:])
     bounds = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
     parts = [
         np.frombuffer(zlib.decompress(data[bounds[k] : bounds[k + 1]]), dtype=dtype)
@@ -230,12 +232,17 @@ def write_vtu(
     cells: Sequence[tuple[str, Array]],
     cell_data: Mapping[str, Sequence[Array]],
     point_data: Mapping[str, Array],
-) -> None:
+) -> VtuWritten:
     """Write a VTK XML UnstructuredGrid with inline, uncompressed base64 arrays.
 
     Each array is written as VTK writes it: a base64 UInt64 byte count, then the
     base64 data.  meshio and ParaView read it; dtypes are kept (connectivity and
     offsets are Int32 when they fit, which meshio reads back as it reads its own).
+
+    Returns
+    -------
+    written : VtuWritten
+        What went into the file, to check it against (:meth:`VtuWritten.check`).
 
     Raises
     ------
@@ -268,41 +275,180 @@ def write_vtu(
             raise Unsupported(f"array of dtype {values.dtype}")
     if any(not _xml_safe(name) for name in names):
         raise Unsupported("array name")
-    connectivity = np.concatenate(
-        [(d[:, _WEDGE] if t == "wedge" else d).reshape(-1) for t, d in blocks]
+    fits = (
+        all(d.size == 0 or (d.min() >= 0 and d.max() < 2**31) for _, d in blocks)
+        and sum(d.size for _, d in blocks) < 2**31
     )
-    sizes = np.concatenate([np.full(len(d), d.shape[1]) for _, d in blocks])
-    offsets = np.cumsum(sizes)
-    types = np.concatenate([np.full(len(d), VTK_CODES[t]) for t, d in blocks])
-    fits = connectivity.size == 0 or (
-        connectivity.min() >= 0 and connectivity.max() < 2**31
-    )
-    index_type = np.int32 if fits and offsets[-1] < 2**31 else np.int64
-    n_cells = len(types)
+    index_type = np.dtype(np.int32 if fits else np.int64)
+    # one cast, straight into the joined array (no int64 copy on the way)
+    connectivity = np.empty(sum(d.size for _, d in blocks), dtype=index_type)
+    at = 0
+    for t, d in blocks:
+        connectivity[at : at + d.size] = (d[:, _WEDGE] if t == "wedge" else d).ravel()
+        at += d.size
+    sizes = np.concatenate([np.full(len(d), d.shape[1], index_type) for _, d in blocks])
+    offsets = np.cumsum(sizes, dtype=index_type)
+    types = np.concatenate([np.full(len(d), VTK_CODES[t], np.uint8) for t, d in blocks])
     order = "LittleEndian" if sys.byteorder == "little" else "BigEndian"
+    out = _VtuOut(len(points), len(types))
     with open(path, "wb") as fh:
-        fh.write(
-            b'<?xml version="1.0"?>\n'
-            b'<VTKFile type="UnstructuredGrid" version="1.0" '
-            + f'byte_order="{order}" header_type="UInt64">\n'.encode()
-            + b"<UnstructuredGrid>\n"
-            + f'<Piece NumberOfPoints="{len(points)}" '.encode()
-            + f'NumberOfCells="{n_cells}">\n'.encode()
+        out.text(
+            fh,
+            '<?xml version="1.0"?>\n'
+            '<VTKFile type="UnstructuredGrid" version="1.0" '
+            f'byte_order="{order}" header_type="UInt64">\n'
+            "<UnstructuredGrid>\n"
+            f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(types)}">\n'
+            "<Points>\n",
         )
-        fh.write(b"<Points>\n")
-        _write_array(fh, "Points", points)
-        fh.write(b"</Points>\n<Cells>\n")
-        _write_array(fh, "connectivity", connectivity.astype(index_type))
-        _write_array(fh, "offsets", offsets.astype(index_type))
-        _write_array(fh, "types", types.astype(np.uint8))
-        fh.write(b"</Cells>\n")
+        out.array(fh, "Points", points)
+        out.text(fh, "</Points>\n<Cells>\n")
+        out.array(fh, "connectivity", connectivity)
+        out.array(fh, "offsets", offsets)
+        out.array(fh, "types", types)
+        out.text(fh, "</Cells>\n")
         for tag, group in (("PointData", point_data), ("CellData", raw_cell_data)):
             if group:
-                fh.write(f"<{tag}>\n".encode())
+                out.text(fh, f"<{tag}>\n")
                 for name, values in group.items():
-                    _write_array(fh, name, np.asarray(values))
-                fh.write(f"</{tag}>\n".encode())
-        fh.write(b"</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+                    out.array(fh, name, np.asarray(values))
+                out.text(fh, f"</{tag}>\n")
+        out.text(fh, "</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+    return out.written(types)
+
+
+@dataclass
+class _Payload:
+    """One array's base64 text in the file: the byte count, then the data."""
+
+    name: str
+    values: Array  # C-contiguous, native byte order: what was encoded
+    start: int  # where the count's text starts
+    split: int  # where the data's text starts
+    stop: int
+
+
+@dataclass
+class VtuWritten:
+    """What :func:`write_vtu` put in a file, and the check that the file holds it.
+
+    Reading the whole file back (ElementTree, then base64 into new arrays) cost
+    more than writing it (1M tets: 0.35 s); :meth:`check` gets the same
+    assurance from the same bytes at a tenth of the cost.  It reads the file
+    from disk and
+
+    * parses everything but the base64 text with a real XML parser, and finds
+      the one grid, its counts, and each DataArray's name, type and components
+      where they must be;
+    * decodes the text of each array, which must be exactly the padded
+      encoding of the array the writer was given (the byte count first), with
+      nothing before or after;
+    * requires the file to be as long as what was written.
+
+    A truncated, padded or altered file fails one of these; a file that passes
+    reads back (by meshio or :func:`read_vtu`) to exactly these arrays.
+    """
+
+    size: int
+    n_points: int
+    n_cells: int
+    payloads: list[_Payload]
+    types: Array  # the VTK cell type of each cell, as written
+
+    def check(self, path: str | Path) -> dict[str, int]:
+        """Check the file at ``path``; return the count of cells of each type.
+
+        Raises
+        ------
+        ValueError
+            Saying what differs from what was written.
+        """
+        from xml.etree import ElementTree as ET
+
+        buf = Path(path).read_bytes()
+        if len(buf) != self.size:
+            raise ValueError(f"{len(buf)} bytes on disk, {self.size} written")
+        parser = ET.XMLParser()
+        at = 0
+        try:
+            for p in self.payloads:
+                parser.feed(buf[at : p.start])
+                at = p.stop
+            parser.feed(buf[at:])
+            root = parser.close()
+        except ET.ParseError as err:  # a SyntaxError
+            raise ValueError(f"it is not well-formed XML ({err})") from None
+        self._check_tree(root)
+        for p in self.payloads:
+            count = np.array([p.values.nbytes], dtype=np.uint64)
+            if not (
+                b64_matches(buf, p.start, p.split, count)
+                and b64_matches(buf, p.split, p.stop, p.values)
+            ):
+                raise ValueError(f"the {p.name} array differs from what was written")
+        counts = np.bincount(self.types, minlength=256)
+        return {VTK_CELLS[c][0]: int(counts[c]) for c in np.flatnonzero(counts)}
+
+    def _check_tree(self, root: Any) -> None:
+        grids = list(root)
+        pieces = list(grids[0]) if len(grids) == 1 else []
+        if (
+            root.tag != "VTKFile"
+            or root.attrib.get("type") != "UnstructuredGrid"
+            or root.attrib.get("header_type") != "UInt64"
+            or len(pieces) != 1
+            or pieces[0].attrib.get("NumberOfPoints") != str(self.n_points)
+            or pieces[0].attrib.get("NumberOfCells") != str(self.n_cells)
+        ):
+            raise ValueError("its grid is not the one written")
+        arrays = list(root.iter("DataArray"))
+        if len(arrays) != len(self.payloads):
+            raise ValueError(f"{len(arrays)} arrays, {len(self.payloads)} written")
+        for da, p in zip(arrays, self.payloads, strict=True):
+            components = str(p.values.shape[1]) if p.values.ndim == 2 else None
+            if (
+                da.attrib.get("Name") != p.name
+                or da.attrib.get("type") != _vtu_name(p.values.dtype)
+                or da.attrib.get("format") != "binary"
+                or da.attrib.get("NumberOfComponents") != components
+                or (da.text or "").strip()
+                or len(da)
+            ):
+                raise ValueError(f"the {p.name} array is not the one written")
+
+
+class _VtuOut:
+    """Writes a .vtu piece by piece, noting where each array's text lies."""
+
+    def __init__(self, n_points: int, n_cells: int) -> None:
+        self.n_points, self.n_cells = n_points, n_cells
+        self.pos = 0
+        self.payloads: list[_Payload] = []
+
+    def text(self, fh: IO[bytes], text: str) -> None:
+        self.pos += fh.write(text.encode())
+
+    def array(self, fh: IO[bytes], name: str, values: Array) -> None:
+        values = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("="))
+        components = (
+            f' NumberOfComponents="{values.shape[1]}"' if values.ndim == 2 else ""
+        )
+        self.text(
+            fh,
+            f'<DataArray type="{_vtu_name(values.dtype)}" Name="{name}"{components} '
+            'format="binary">\n',
+        )
+        start = self.pos
+        self.pos += fh.write(
+            base64.b64encode(np.array([values.nbytes], dtype=np.uint64).tobytes())
+        )
+        split = self.pos
+        self.pos += fh.write(b64encode(values))
+        self.payloads.append(_Payload(name, values, start, split, self.pos))
+        self.text(fh, "\n</DataArray>\n")
+
+    def written(self, types: Array) -> VtuWritten:
+        return VtuWritten(self.pos, self.n_points, self.n_cells, self.payloads, types)
 
 
 def _vtu_name(dtype: np.dtype[Any]) -> str | None:
@@ -314,16 +460,3 @@ def _vtu_name(dtype: np.dtype[Any]) -> str | None:
 
 def _xml_safe(name: str) -> bool:
     return not any(c in name for c in '<>&"') and name.isprintable()
-
-
-def _write_array(fh: IO[bytes], name: str, values: Array) -> None:
-    values = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("="))
-    components = f' NumberOfComponents="{values.shape[1]}"' if values.ndim == 2 else ""
-    fh.write(
-        f'<DataArray type="{_vtu_name(values.dtype)}" Name="{name}"{components} '
-        'format="binary">\n'.encode()
-    )
-    data = values.tobytes()
-    fh.write(base64.b64encode(np.array([len(data)], dtype=np.uint64).tobytes()))
-    fh.write(base64.b64encode(data))
-    fh.write(b"\n</DataArray>\n")
