@@ -16,24 +16,20 @@ using namespace odt::bind;
 
 namespace {
 
-// A 1-D numpy array that owns the vector's storage (no copy).
-template <typename T>
-nb::object owned_array(std::vector<T>&& values) {
-  auto* held = new std::vector<T>(std::move(values));
-  nb::capsule owner(held, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-  return nb::cast(Out<T>(held->data(), {held->size()}, owner));
-}
-
+// The numbers of text as a new 1-D array, None at a token that is not one.
+// The array owns room for max_numbers(size) values, of which the parse
+// touches only what it writes (address space, not memory).
 template <typename T, typename Parse>
 nb::object parse_into_array(const nb::bytes& text, int threads, Parse parse) {
-  std::vector<T> values;
-  bool ok;
+  T* data = odt::big_alloc<T>(odt::max_numbers(text.size()));
+  nb::capsule owner(data, [](void* p) noexcept { odt::big_free(p); });
+  std::ptrdiff_t n;
   {
     nb::gil_scoped_release release;  // the bytes object is immutable
-    ok = parse(text.c_str(), text.size(), threads, values);
+    n = parse(text.c_str(), text.size(), threads, data);
   }
-  if (!ok) return nb::none();
-  return owned_array(std::move(values));
+  if (n < 0) return nb::none();
+  return nb::cast(Out<T>(data, {static_cast<std::size_t>(n)}, owner));
 }
 
 using Bytes1D = In<std::uint8_t, nb::ndim<1>>;

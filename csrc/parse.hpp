@@ -1,5 +1,5 @@
-// Whitespace-separated numbers from the text of a mesh file (fastio.py's
-// ASCII blocks: Gmsh nodes and elements, Medit sections, VTU data arrays).
+// Whitespace-separated numbers from the text of a mesh file (fastio's ASCII
+// blocks: Gmsh nodes and elements, Medit sections, VTU data arrays).
 //
 // The values are those of numpy's np.fromstring(text, sep=" "): doubles
 // correctly rounded (std::from_chars, as strtod), integers of an optional sign
@@ -9,18 +9,25 @@
 #pragma once
 
 #include <cstddef>
-#include <vector>
 
 #include "arrays.hpp"
 
 namespace odt {
 
-// The numbers of text[0, size) into out (cleared first); false at the first
-// token that is not one.  Parsed on `threads` threads in pieces split at
-// whitespace, joined in order: the result does not depend on the count.
-bool parse_doubles(const char* text, std::size_t size, int threads,
-                   std::vector<double>& out);
-bool parse_ints(const char* text, std::size_t size, int threads,
-                std::vector<index_t>& out);
+// The most numbers size characters can hold (one digit and one space each):
+// the room the parsers need in out.
+constexpr std::size_t max_numbers(std::size_t size) { return size / 2 + 1; }
+
+// The numbers of text[0, size) into out[0, n); returns n, or -1 at the first
+// token that is not a number.  out must hold max_numbers(size) values; only
+// the first n are written beyond a few pages (a piece's room is written only
+// as far as its numbers go), so the rest costs address space, not memory.
+// Parsed on `threads` threads in pieces cut at whitespace, each into its own
+// stretch of out, then moved together: one pass over the text, and the result
+// does not depend on the thread count.
+std::ptrdiff_t parse_doubles(const char* text, std::size_t size, int threads,
+                             double* out);
+std::ptrdiff_t parse_ints(const char* text, std::size_t size, int threads,
+                          index_t* out);
 
 }  // namespace odt

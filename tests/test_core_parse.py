@@ -61,6 +61,36 @@ def test_ints_equal_numpy() -> None:
     assert got is not None and np.array_equal(got, v)
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_short_ints_of_every_length_equal_numpy(threads: int) -> None:
+    """Up to 7 digits are read eight characters at a time: every length, sign,
+    leading zeros and separator, near the end of the text too, in pieces."""
+    rng = np.random.default_rng(9)
+    n = 150_000  # above 1 MB of text: several pieces
+    digits = rng.integers(1, 21, n)
+    seps = [" ", "\n", "\t", " \r\n", "  "]
+    tokens = []
+    for i, k in enumerate(digits):
+        body = "".join(str(d) for d in rng.integers(0, 10, int(k)))
+        sign = ("-", "+", "", "")[i % 4]
+        tokens.append(sign + body + seps[i % 5])
+    for tail in ("7", "-12", "1234567", "12345678", "+0001"):
+        text = ("".join(tokens) + tail).encode()
+        got = assert_agrees(text, ints=True, threads=threads)
+        if got is None:  # some 19-20 digit token does not fit int64: numpy's call
+            assert numpy_parse(text, True) is None or digits.max() >= 19
+        else:
+            assert len(got) == n + 1 and got[-1] == int(tail)
+    short = "".join(t for t, k in zip(tokens, digits, strict=True) if k < 19)
+    got = assert_agrees(short.encode(), ints=True, threads=threads)
+    assert got is not None and len(got) == int((digits < 19).sum())
+
+
+@pytest.mark.parametrize("text", [b"12a 3", b"1-2", b"123456-", b"-a1", b"1234567a"])
+def test_digits_then_other_characters_are_refused(text: bytes) -> None:
+    assert _core.parse_numbers(text + b" 1 2 3 4 5 6 7 8", True, 1) is None
+
+
 def test_pieces_join_in_order() -> None:
     """Blocks above 1 MB are parsed in pieces: same array for any thread count."""
     text = ("\n".join(f"{i} {i * 0.5:.3f}" for i in range(400_000))).encode()
@@ -68,6 +98,11 @@ def test_pieces_join_in_order() -> None:
     for a in arrays[1:]:
         np.testing.assert_array_equal(a, arrays[0])
     np.testing.assert_array_equal(arrays[0][::2], np.arange(400_000))
+    ints = (" ".join(str(i) for i in range(300_000))).encode()
+    for t in (1, 2, 3, 8):
+        np.testing.assert_array_equal(
+            _core.parse_numbers(ints, True, t), np.arange(300_000)
+        )
 
 
 @pytest.mark.parametrize(

@@ -209,13 +209,20 @@ class _Gmsh:
         point_tags = np.asarray(self.point_tags, dtype=np.int32) - 1
         remap = -np.ones((np.max(point_tags) + 1,), dtype=np.int32)
         remap[point_tags] = np.arange(point_tags.shape[0])
+        # nodes numbered 1..n in order (as Gmsh writes them): remap[i] is i
+        identity = np.array_equal(point_tags, np.arange(len(point_tags)))
         for code, tag_parts, node_parts in merged:
             tags = np.vstack(tag_parts) if len(tag_parts) > 1 else tag_parts[0]
             nodes = np.vstack(node_parts) if len(node_parts) > 1 else node_parts[0]
-            nodes = _int32(nodes) - 1
-            if nodes.size and nodes.max() >= len(remap):
+            lo, hi = _int32_range(nodes)
+            if nodes.size and hi - 1 >= len(remap):
                 raise Unsupported("node index past the last node")  # IndexError
-            self.blocks.append((GMSH_TYPES[code][0], remap[nodes]))
+            if identity and lo >= 1:  # (a node 0 indexes remap[-1], as meshio)
+                values = nodes.astype(np.int32)
+                values -= 1  # remap[nodes - 1], without the gather
+            else:
+                values = remap[nodes.astype(np.int32) - 1]
+            self.blocks.append((GMSH_TYPES[code][0], values))
             for k in range(tags.shape[1]):
                 self.tags.setdefault(_GMSH_TAGS[k], []).append(
                     np.array(_int32(tags[:, k]), dtype=np.intc)
@@ -413,10 +420,19 @@ class _Reader:
 
 def _int32(values: Array) -> Array:
     """Cast to int32 as meshio's ``np.array(..., dtype="i")`` (it fails on overflow)."""
-    info = np.iinfo(np.int32)
-    if values.size and (values.min() < info.min or values.max() > info.max):
-        raise Unsupported("integer out of int32 range")
+    _int32_range(values)
     return values.astype(np.int32)
+
+
+def _int32_range(values: Array) -> tuple[int, int]:
+    """The least and greatest value, which must fit int32 (``(0, 0)`` if none)."""
+    if not values.size:
+        return 0, 0
+    lo, hi = int(values.min()), int(values.max())
+    info = np.iinfo(np.int32)
+    if lo < info.min or hi > info.max:
+        raise Unsupported("integer out of int32 range")
+    return lo, hi
 
 
 def _element_runs(values: Array, total: int) -> list[tuple[int, int, Array]]:
