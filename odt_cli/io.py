@@ -15,18 +15,18 @@ which gives exactly what meshio gives, and ``.msh`` and ``.vtu`` are written by 
 meshio stays the fallback for every other format and for anything the fast path
 does not handle, malformed files included, so its error handling still speaks.
 
-Files are written atomically: to a temporary file beside the target, then renamed.
+Files are written atomically: to a temporary file beside the target, checked, then
+renamed.  The suffix tables live in :mod:`odt_cli.io_formats`, the arrays each
+writer gets and the atomic write in :mod:`odt_cli.io_write`; their public names
+are importable from here as before.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import io as _io
 import logging
 import os
-import stat
-import tempfile
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -38,88 +38,48 @@ import numpy.typing as npt
 from . import fastio
 from .engine.mesh import EMBEDDED_CHOICES, CellBlock, TetMesh
 from .errors import InvalidMeshError, MeshReadError, MeshWriteError
+from .io_formats import (
+    FORMATS,
+    SURFACE_FORMATS,
+    _corrupt,
+    _reason,
+    _require_file,
+    _suffix,
+    mesh_format,
+)
+from .io_write import (
+    _Output,
+    _output,
+    check_folder,
+    check_output,
+    write_atomically,
+)
+
+__all__ = [
+    "FAST_IO",
+    "FORMATS",
+    "MAX_REGION_TAGS",
+    "SIZE_NAMES",
+    "SURFACE_FORMATS",
+    "check_folder",
+    "check_output",
+    "mesh_format",
+    "read_mesh",
+    "read_size_field",
+    "read_surface",
+    "region_ids",
+    "to_meshio",
+    "write_mesh",
+]
 
 logger = logging.getLogger(__name__)
 
 # Use odt_cli.fastio where it can; False: meshio for everything (as before).
 FAST_IO = True
 
-# suffix -> (meshio reader name, meshio writer name)
-FORMATS: dict[str, tuple[str, str]] = {
-    ".msh": ("gmsh", "gmsh22"),
-    ".vtu": ("vtu", "vtu"),
-    ".vtk": ("vtk", "vtk"),
-    ".mesh": ("medit", "medit"),
-    ".meshb": ("medit", "medit"),
-    ".inp": ("abaqus", "abaqus"),
-    ".xdmf": ("xdmf", "xdmf"),
-    ".xmf": ("xdmf", "xdmf"),
-    ".med": ("med", "med"),
-    ".f3grid": ("flac3d", "flac3d"),
-    ".dat": ("tecplot", "tecplot"),
-    ".tec": ("tecplot", "tecplot"),
-    ".ele": ("tetgen", "tetgen"),
-    ".node": ("tetgen", "tetgen"),
-    ".ugrid": ("ugrid", "ugrid"),
-    ".su2": ("su2", "su2"),
-}
-SURFACE_FORMATS: dict[str, str] = {
-    ".stl": "stl",
-    ".obj": "obj",
-    ".off": "off",
-    ".ply": "ply",
-}
-
 # Integer per-tet arrays with at most this many distinct values are region tags;
 # more (e.g. element ids) are carried as data but do not constrain faces.
 MAX_REGION_TAGS = 10_000
-
-
-def _suffix(path: Path) -> str:
-    return path.suffix.lower()
-
-
-def mesh_format(path: str | os.PathLike[str], *, writing: bool = False) -> str:
-    """Return the meshio format name for a volume-mesh path, by its suffix.
-
-    Raises
-    ------
-    MeshReadError, MeshWriteError
-        If the suffix is not a known volume-mesh format.
-    """
-    p = Path(path)
-    entry = FORMATS.get(_suffix(p))
-    if entry is None:
-        known = ", ".join(sorted(FORMATS))
-        what = "write" if writing else "read"
-        err = MeshWriteError if writing else MeshReadError
-        if _suffix(p) in SURFACE_FORMATS:
-            if writing:
-                raise err(
-                    f"{p}: {p.suffix!r} is a triangle-surface format, not a "
-                    f"tetrahedral mesh format; use one of {known}"
-                )
-            raise err(
-                f"{p}: is a triangle surface ({p.suffix}), not a tetrahedral mesh; "
-                "odt generate tetrahedralises it (odt improve too, before "
-                "improving the tets)"
-            )
-        kind = f"{p.suffix!r} files" if p.suffix else "a file without a suffix"
-        raise err(
-            f"{p}: cannot {what} {kind} as a tetrahedral mesh; use one of {known}"
-        )
-    return entry[1] if writing else entry[0]
-
-
-def _require_file(p: Path) -> None:
-    """A missing input is "no such file", whatever its suffix says.
-
-    Raises
-    ------
-    MeshReadError
-    """
-    if not os.path.lexists(p):
-        raise MeshReadError(f"{p}: no such file; check the path")
 
 
 @contextlib.contextmanager
@@ -156,33 +116,6 @@ def _said_before_exit(printed: str) -> str:
         return ""
     # ``print(err)`` wrote the last line; earlier ones are warnings
     return before[:-1].rsplit("\n", 1)[-1].strip()
-
-
-def _reason(err: BaseException) -> str:
-    """Say in plain words why a reader failed, keeping meshio's own detail."""
-    text = " ".join(str(err).split())[:200]
-    if isinstance(err, UnicodeDecodeError):
-        return "it holds binary bytes where text was expected"
-    if isinstance(err, MemoryError):
-        return "it declares more data than fits in memory"
-    if isinstance(err, EOFError) or "cannot reshape array" in text:
-        return f"it ends early or its counts do not match its data ({text})"
-    if "could not be read to its end" in text or "could not convert" in text:
-        return "it has text where numbers were expected"
-    if isinstance(err, IndexError):
-        return f"an index points past the data it refers to ({text})"
-    if not text:
-        return "its data is malformed or ends early"
-    if type(err).__name__ == "ReadError":  # meshio's messages are for users
-        return text
-    return f"{type(err).__name__}: {text}"
-
-
-def _corrupt(path: Path, file_format: str, reason: str) -> MeshReadError:
-    return MeshReadError(
-        f"{path}: not a valid {file_format} file: {reason}; check that the file is "
-        f"complete and that its suffix {path.suffix!r} matches its format"
-    )
 
 
 def _read_raw(path: Path, file_format: str) -> Any:
@@ -380,87 +313,6 @@ def _dense_ranks(values: npt.NDArray[Any]) -> tuple[int, npt.NDArray[np.int64]]:
     return int(rank[-1]) + 1, rank[offset]
 
 
-@dataclasses.dataclass
-class _Output:
-    """The arrays a writer gets, laid out as for ``meshio.Mesh``."""
-
-    points: npt.NDArray[np.float64]
-    cells: list[tuple[str, npt.NDArray[Any]]]
-    cell_data: dict[str, list[npt.NDArray[Any]]]
-    point_data: dict[str, npt.NDArray[Any]]
-
-
-def _output(
-    mesh: TetMesh,
-    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None,
-    file_format: str | None,
-) -> _Output:
-    """The cells and data to write; see :func:`to_meshio` for the rules."""
-    tet_data = dict(mesh.cell_data)
-    tet_data.update(extra_cell_data or {})
-    gmsh = file_format == "gmsh22"
-    point_data = dict(mesh.point_data)
-    if gmsh:
-        tags = {k: v for k, v in tet_data.items() if k.startswith("gmsh:")}
-        for key in ("gmsh:physical", "gmsh:geometrical"):
-            tags.setdefault(key, np.asarray(mesh.regions) + 1)
-        others = {k: v for k, v in tet_data.items() if not k.startswith("gmsh:")}
-        if mesh.extra_cells and others:
-            logger.warning(
-                "Gmsh output keeps region tags only; cell arrays %s need .vtu/.vtk",
-                sorted(others),
-            )
-            others = {}
-        tet_data = {**tags, **{k: _plain(v) for k, v in others.items()}}
-        # NodeData too is written value by value (gmsh:dim_tags is not written)
-        point_data = {
-            k: v if k == "gmsh:dim_tags" else _plain(v) for k, v in point_data.items()
-        }
-    cells = [("tetra", np.asarray(mesh.tets))]
-    cells += [(block.cell_type, block.data) for block in mesh.extra_cells]
-    names = list(tet_data)
-    for block in mesh.extra_cells:
-        names += [
-            n
-            for n in block.cell_data
-            if n not in names and (not gmsh or n.startswith("gmsh:"))
-        ]
-    cell_data: dict[str, list[npt.NDArray[Any]]] = {}
-    for name in names:
-        ref = tet_data.get(name)
-        if ref is None:
-            ref = next(
-                b.cell_data[name] for b in mesh.extra_cells if name in b.cell_data
-            )
-        ref = np.asarray(ref)
-        blocks = [
-            np.asarray(tet_data[name]) if name in tet_data else _zeros(ref, mesh.n_tets)
-        ]
-        for block in mesh.extra_cells:
-            blocks.append(
-                np.asarray(block.cell_data[name])
-                if name in block.cell_data
-                else _zeros(ref, len(block.data))
-            )
-        cell_data[name] = blocks
-    # the checks meshio.Mesh makes, before any file exists (the fast writers
-    # trust the lengths)
-    for name, blocks in cell_data.items():
-        for (cell_type, data), values in zip(cells, blocks, strict=True):
-            if len(values) != len(data):
-                raise ValueError(
-                    f"Incompatible cell data {name!r}: {len(values)} values for "
-                    f"{len(data)} {cell_type} cells"
-                )
-    for name, values in point_data.items():
-        if len(values) != mesh.n_points:
-            raise ValueError(
-                f"point data {name!r} has {len(values)} values for "
-                f"{mesh.n_points} points"
-            )
-    return _Output(np.asarray(mesh.points), cells, cell_data, point_data)
-
-
 def to_meshio(
     mesh: TetMesh,
     extra_cell_data: Mapping[str, npt.NDArray[Any]] | None = None,
@@ -485,59 +337,6 @@ def to_meshio(
     )
 
 
-def _plain(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
-    return np.asarray(values, dtype=np.float64).astype(object)
-
-
-def _zeros(ref: npt.NDArray[Any], n: int) -> npt.NDArray[Any]:
-    return np.zeros((n,) + ref.shape[1:], dtype=ref.dtype)
-
-
-def check_output(path: str | os.PathLike[str]) -> str:
-    """Check, before any work, that a mesh can be written to ``path``.
-
-    Returns
-    -------
-    file_format : str
-        The meshio writer the suffix selects.
-
-    Raises
-    ------
-    MeshWriteError
-        The path is a directory, its suffix is not a known volume-mesh format, or
-        its folder is missing or not writable.
-    """
-    p = Path(path)
-    if p.is_dir():
-        raise MeshWriteError(f"{p}: is a directory, expected a file name")
-    file_format = mesh_format(p, writing=True)
-    check_folder(p)
-    return file_format
-
-
-def check_folder(path: str | os.PathLike[str]) -> None:
-    """Check that the folder of ``path`` exists and is writable.
-
-    Raises
-    ------
-    MeshWriteError
-    """
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if folder.exists() and not folder.is_dir():
-        raise MeshWriteError(f"{p}: {folder} is a file, not a folder")
-    if not folder.is_dir():
-        raise MeshWriteError(
-            f"{p}: the folder {folder} does not exist; create it first"
-        )
-    if p.is_dir():
-        raise MeshWriteError(f"{p}: is a directory, expected a file name")
-    if not os.access(folder, os.W_OK):
-        raise MeshWriteError(
-            f"{p}: the folder {folder} is not writable; choose another output path"
-        )
-
-
 def write_mesh(
     mesh: TetMesh,
     path: str | os.PathLike[str],
@@ -546,10 +345,10 @@ def write_mesh(
 ) -> None:
     """Write ``mesh`` atomically in the format its suffix names.
 
-    The file is written to a temporary file in the target's folder, read back to
-    check that it holds every point and tet, and only then renamed into place, so
-    a failure or an interrupt leaves an existing file untouched and no partial
-    file behind.  A replaced file keeps its permissions.
+    The file is written to a temporary file in the target's folder, checked to
+    hold every point and tet (see :func:`_check_written`), and only then renamed
+    into place, so a failure or an interrupt leaves an existing file untouched
+    and no partial file behind.  A replaced file keeps its permissions.
 
     Raises
     ------
@@ -566,17 +365,8 @@ def write_mesh(
         kwargs["data_format"] = "XML"  # inline, so one file can be renamed atomically
     if file_format == "gmsh22":
         kwargs["binary"] = False
-    folder = p.parent if str(p.parent) else Path(".")
-    try:
-        mode = stat.S_IMODE(os.stat(p).st_mode)
-    except OSError:
-        mode = 0o666 & ~_umask()
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix, dir=folder)
-    except OSError as err:
-        raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
-    os.close(fd)
-    try:
+
+    def write(tmp: str) -> None:
         written = _write_fast(tmp, out, file_format)
         if written is None:
             import meshio  # heavy; only for formats the fast path does not write
@@ -594,20 +384,8 @@ def write_mesh(
                     **kwargs,
                 )
         _check_written(Path(tmp), reader, mesh, written)
-        os.chmod(tmp, mode)
-        os.replace(tmp, p)
-    except BaseException as err:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(err, MeshWriteError):
-            raise MeshWriteError(f"{p}: {err}") from None
-        if isinstance(err, OSError):
-            raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
-        if isinstance(err, Exception):
-            raise MeshWriteError(
-                f"{p}: the {file_format} writer failed ({_reason(err)})"
-            ) from None
-        raise
+
+    write_atomically(p, file_format, write)
 
 
 def _write_fast(tmp: str, out: _Output, file_format: str) -> Any | None:
@@ -669,12 +447,6 @@ def _check_written(tmp: Path, reader: str, mesh: TetMesh, written: Any) -> None:
             f"of {mesh.n_points} points, {n_tets} of {mesh.n_tets} tets); the output "
             "was not written"
         )
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def read_surface(
