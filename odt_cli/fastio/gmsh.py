@@ -181,9 +181,14 @@ class _Gmsh:
             block = lines.buf[start : lines.skip_to_end("Elements")]
             if block.count(b"\n") != total:  # meshio reads one element per line
                 raise Unsupported("one element per line expected")
-            for code, ntags, rows in _element_runs(_numbers(block, np.int64), total):
+            values = _numbers(block, np.int64)
+            # one pass over all the numbers spares a range check per column
+            # (strided, 3x slower) before the int32 casts below
+            fits_int32 = _fits_int32(values)
+            for code, ntags, rows in _element_runs(values, total):
                 runs.append((code, ntags, rows[:, 3 : 3 + ntags], rows[:, 3 + ntags :]))
         else:
+            fits_int32 = True  # read as intc
             done = 0
             while done < total:
                 code, count, ntags = (int(v) for v in lines.take(np.intc, 3))
@@ -214,18 +219,17 @@ class _Gmsh:
         for code, tag_parts, node_parts in merged:
             tags = np.vstack(tag_parts) if len(tag_parts) > 1 else tag_parts[0]
             nodes = np.vstack(node_parts) if len(node_parts) > 1 else node_parts[0]
-            lo, hi = _int32_range(nodes)
-            if nodes.size and hi - 1 >= len(remap):
+            nodes = _int32(nodes, checked=fits_int32)  # a new array
+            lo, hi = (int(nodes.min()), int(nodes.max())) if nodes.size else (1, 0)
+            if hi - 1 >= len(remap):
                 raise Unsupported("node index past the last node")  # IndexError
-            if identity and lo >= 1:  # (a node 0 indexes remap[-1], as meshio)
-                values = nodes.astype(np.int32)
-                values -= 1  # remap[nodes - 1], without the gather
-            else:
-                values = remap[nodes.astype(np.int32) - 1]
-            self.blocks.append((GMSH_TYPES[code][0], values))
+            nodes -= 1
+            if not (identity and lo >= 1):  # (a node 0 is remap[-1], as meshio's)
+                nodes = remap[nodes]  # else remap[i] is i: no gather
+            self.blocks.append((GMSH_TYPES[code][0], nodes))
             for k in range(tags.shape[1]):
                 self.tags.setdefault(_GMSH_TAGS[k], []).append(
-                    np.array(_int32(tags[:, k]), dtype=np.intc)
+                    _int32(tags[:, k], checked=fits_int32)  # intc is int32
                 )
 
     def _entities(self) -> None:
@@ -418,21 +422,17 @@ class _Reader:
             raise Unsupported(f"extra data in ${self.name}")
 
 
-def _int32(values: Array) -> Array:
-    """Cast to int32 as meshio's ``np.array(..., dtype="i")`` (it fails on overflow)."""
-    _int32_range(values)
+def _int32(values: Array, *, checked: bool = False) -> Array:
+    """Cast to int32 as meshio's ``np.array(..., dtype="i")`` (it fails on overflow),
+    always into a new array; ``checked``: the values are known to fit."""
+    if not checked and not _fits_int32(values):
+        raise Unsupported("integer out of int32 range")
     return values.astype(np.int32)
 
 
-def _int32_range(values: Array) -> tuple[int, int]:
-    """The least and greatest value, which must fit int32 (``(0, 0)`` if none)."""
-    if not values.size:
-        return 0, 0
-    lo, hi = int(values.min()), int(values.max())
+def _fits_int32(values: Array) -> bool:
     info = np.iinfo(np.int32)
-    if lo < info.min or hi > info.max:
-        raise Unsupported("integer out of int32 range")
-    return lo, hi
+    return not values.size or (values.min() >= info.min and values.max() <= info.max)
 
 
 def _element_runs(values: Array, total: int) -> list[tuple[int, int, Array]]:
