@@ -3,6 +3,7 @@
 // NB_MODULE.
 #include <Python.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <utility>
 #include <vector>
@@ -107,17 +108,42 @@ void bind_io(nb::module_& m) {
       "base64.b64decode(text) (bytes, or a str of ASCII characters); None where "
       "it raises (a broken end, a str with other characters).");
   m.def(
-      "b64_matches",
-      [](const nb::bytes& buf, std::size_t start, std::size_t stop,
-         const Bytes1D& expected, int threads) {
-        require(threads >= 1, "b64_matches: threads must be >= 1");
-        require(start <= stop && stop <= buf.size(), "b64_matches: range");
-        nb::gil_scoped_release release;
-        return odt::b64_matches(buf.c_str() + start, stop - start, expected.data(),
-                                expected.shape(0), threads);
+      "b64encode_into",
+      [](const Bytes1D& data, InOut<std::uint8_t, nb::ndim<1>> out, int threads) {
+        require(threads >= 1, "b64encode_into: threads must be >= 1");
+        const std::size_t n = odt::b64_encoded_size(data.shape(0));
+        require(out.shape(0) >= n, "b64encode_into: out is too short");
+        {
+          nb::gil_scoped_release release;
+          odt::b64_encode(data.data(), data.shape(0),
+                          reinterpret_cast<char*>(out.data()), threads);
+        }
+        return n;
       },
-      nb::arg("buf"), nb::arg("start"), nb::arg("stop"), nb::arg("expected"),
-      nb::arg("threads"),
-      "Whether buf[start:stop] is exactly base64.b64encode(expected's bytes), "
-      "checked by decoding it.");
+      nb::arg("data"), nb::arg("out"), nb::arg("threads"),
+      "base64.b64encode of a uint8 array's bytes into out's first characters; "
+      "returns how many.");
+  m.def(
+      "b64_matches",
+      [](const Bytes1D& text, const Bytes1D& expected, int threads) {
+        require(threads >= 1, "b64_matches: threads must be >= 1");
+        nb::gil_scoped_release release;
+        return odt::b64_matches(reinterpret_cast<const char*>(text.data()),
+                                text.shape(0), expected.data(), expected.shape(0),
+                                threads);
+      },
+      nb::arg("text"), nb::arg("expected"), nb::arg("threads"),
+      "Whether the characters of text (a uint8 array) are exactly "
+      "base64.b64encode(expected's bytes), checked by decoding them.");
+  m.def(
+      "count_byte",
+      [](const nb::bytes& text, int byte) {
+        require(0 <= byte && byte < 256, "count_byte: byte must be 0..255");
+        nb::gil_scoped_release release;
+        const char c = static_cast<char>(byte);
+        return static_cast<std::size_t>(
+            std::count(text.c_str(), text.c_str() + text.size(), c));
+      },
+      nb::arg("text"), nb::arg("byte"),
+      "text.count(bytes([byte])), at memory speed.");
 }

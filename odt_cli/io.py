@@ -290,7 +290,7 @@ def region_ids(
             continue
         if ids is None:
             ids = inverse
-        else:
+        elif n_uniq > 1:  # one value everywhere (ids * 1 + 0) splits nothing
             # the pair (region so far, this tag) as one dense id, in the
             # lexicographic order np.unique(axis=0) would give (5x faster)
             ids = _dense_ranks(ids * n_uniq + inverse)[1]
@@ -304,6 +304,8 @@ def _dense_ranks(values: npt.NDArray[Any]) -> tuple[int, npt.NDArray[np.int64]]:
     if len(values) == 0:
         return 0, np.zeros(0, dtype=np.int64)
     lo, hi = int(values.min()), int(values.max())
+    if lo == hi:  # one tag for all (a single region): nothing to count
+        return 1, np.zeros(len(values), dtype=np.int64)
     if hi - lo > 4 * len(values) + 1024:
         uniq, inverse = np.unique(values, return_inverse=True)
         return len(uniq), inverse.reshape(-1).astype(np.int64)

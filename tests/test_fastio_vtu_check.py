@@ -41,6 +41,10 @@ def std_decode(text: bytes | str) -> bytes | None:
 
 
 # -------------------------------------------------------------------- base64
+def u8(text: bytes) -> np.ndarray:
+    return np.frombuffer(text, np.uint8)
+
+
 @pytest.mark.parametrize("threads", [1, 2, 3])
 def test_encode_and_match_are_the_standard_librarys(threads):
     rng = random.Random(7)
@@ -50,25 +54,60 @@ def test_encode_and_match_are_the_standard_librarys(threads):
         data = np.frombuffer(rng.randbytes(n), np.uint8)
         text = _core.b64encode(data, threads)
         assert text == base64.b64encode(data.tobytes()), n
-        framed = b"<a>" + text + b"</a>"
-        assert _core.b64_matches(framed, 3, 3 + len(text), data, threads)
-        assert not _core.b64_matches(framed, 2, 3 + len(text), data, threads)
+        out = np.full(len(text) + 5, 33, np.uint8)
+        assert _core.b64encode_into(data, out, threads) == len(text)
+        assert out[: len(text)].tobytes() == text and (out[len(text) :] == 33).all()
+        assert _core.b64_matches(u8(text), data, threads)
+        assert not _core.b64_matches(u8(text + b"A"), data, threads)
         if n:
-            assert not _core.b64_matches(framed, 3, 2 + len(text), data, threads)
+            assert not _core.b64_matches(u8(text[:-1]), data, threads)
             for i in {0, len(text) // 2, len(text) - 1}:
                 bad = bytearray(text)
                 bad[i] = ord("B") if bad[i] == ord("A") else ord("A")
                 same = std_decode(bytes(bad)) == data.tobytes()  # only '=' -> 'A'
-                assert _core.b64_matches(bytes(bad), 0, len(bad), data, 1) == same
+                assert _core.b64_matches(u8(bytes(bad)), data, threads) == same
+    with pytest.raises(ValueError):
+        _core.b64encode_into(data, np.zeros(3, np.uint8), 1)
 
 
 def test_match_refuses_every_encoding_but_the_padded_one():
     one = np.frombuffer(b"A", np.uint8)
-    assert _core.b64_matches(b"QQ==", 0, 4, one, 1)
+    assert _core.b64_matches(u8(b"QQ=="), one, 1)
     # b64decode gives b"A" for all of these, but they are not what was written
     for text in (b"QR==", b"QQ===", b"Q Q==", b"QQ==\n", b"!QQ=="):
         assert std_decode(text) == b"A"
-        assert not _core.b64_matches(text, 0, len(text), one, 1), text
+        assert not _core.b64_matches(u8(text), one, 1), text
+
+
+@pytest.mark.parametrize("core", [True, False])
+def test_pieces_of_text_join_into_the_whole(tmp_path, monkeypatch, core):
+    """Arrays are encoded and checked PIECE bytes at a time; any piece size that
+    is a multiple of 3 gives the text of the whole."""
+    if not core:
+        monkeypatch.setattr(_b64, "_core", lambda: None)
+    rng = np.random.default_rng(2)
+    path = tmp_path / "b64"
+    for piece in (3, 30, 3 << 20):
+        monkeypatch.setattr(_b64, "PIECE", piece)
+        for n in (0, 1, 2, 3, 29, 30, 31, 1000):
+            values = rng.random(n)
+            with open(path, "wb") as fh:
+                written = _b64.write_b64(fh, values)
+            text = path.read_bytes()
+            assert text == base64.b64encode(values.tobytes()) and written == len(text)
+            with open(path, "rb") as fh:
+                assert _b64.matches_b64(fh, 0, len(text), values)
+                assert not _b64.matches_b64(fh, 0, len(text) - 1, values) or n == 0
+                if n:
+                    other = values.copy()
+                    other[-1] += 1.0
+                    assert not _b64.matches_b64(fh, 0, len(text), other)
+
+
+def test_count_byte_is_bytes_count():
+    text = b"a\nb\n\n" * 100_001 + b"x"
+    assert _core.count_byte(text, ord("\n")) == text.count(b"\n")
+    assert _core.count_byte(b"", 10) == 0
 
 
 def test_decode_is_b64decode_on_every_short_string_and_random_ones():

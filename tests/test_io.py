@@ -135,6 +135,7 @@ def test_region_ids_are_the_distinct_tag_tuples():
         "gmsh:physical": rng.integers(1, 6, m),
         "gmsh:geometrical": rng.integers(100, 104, m),
         "mat": rng.integers(-3, 3, m).astype(np.int32),
+        "part": np.full(m, 4),  # one value: splits nothing (and skips the count)
         "ids": np.arange(m) * 7,  # 5,000 values: still at most MAX_REGION_TAGS
         "weight": rng.random(m),
     }

@@ -1,18 +1,27 @@
 """Base64 for the inline arrays of ``.vtu`` files: the compiled core's
 (``csrc/base64.cpp``: encoding and checking on the core's threads, decoding
 3-4 times ``binascii``'s speed) where it is built, the standard library's
-otherwise.  Each function gives exactly what :mod:`base64` gives.
+otherwise.  Each gives exactly what :mod:`base64` gives.
+
+Arrays are encoded and checked in pieces of :data:`PIECE` bytes through one
+small buffer: a whole array's text at once (1M tets: 21 MB for the
+connectivity) costs fresh memory, whose first touch took as long as the
+encoding.
 """
 
 from __future__ import annotations
 
 import base64
 import functools
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from ._text import Array
+
+# bytes encoded at a time: a multiple of 3, so the pieces' texts join without
+# padding into the text of the whole (4 MB of text)
+PIECE = 3 << 20
 
 
 @functools.cache
@@ -22,7 +31,7 @@ def _core() -> Any | None:
         from odt_cli.engine import core
 
         module = core.load()
-        module.b64encode  # noqa: B018  # an older build without base64: stdlib
+        module.b64encode_into  # noqa: B018  # an older build without it: stdlib
     except Exception:  # noqa: BLE001  # any failure to load: the stdlib
         return None
     return module
@@ -39,13 +48,24 @@ def _as_bytes(values: Array) -> Array:
     return np.ascontiguousarray(values).reshape(-1).view(np.uint8)
 
 
-def b64encode(values: Array) -> bytes:
-    """``base64.b64encode(values.tobytes())`` without the copy."""
+def encoded_size(n_bytes: int) -> int:
+    """The length of the padded base64 text of ``n_bytes`` bytes."""
+    return -(-n_bytes // 3) * 4
+
+
+def write_b64(fh: IO[bytes], values: Array) -> int:
+    """Write ``base64.b64encode(values.tobytes())`` to ``fh``; return its length."""
     data = _as_bytes(values)
     core = _core()
     if core is None:
-        return base64.b64encode(data)
-    return core.b64encode(data, _threads())  # type: ignore[no-any-return]
+        return fh.write(base64.b64encode(data))
+    threads = _threads()
+    out = np.empty(encoded_size(min(PIECE, data.size)), dtype=np.uint8)
+    written = 0
+    for lo in range(0, data.size, PIECE):
+        n = core.b64encode_into(data[lo : lo + PIECE], out, threads)
+        written += fh.write(out[:n])
+    return written
 
 
 def b64decode(text: str | bytes) -> bytes:
@@ -55,15 +75,29 @@ def b64decode(text: str | bytes) -> bytes:
     return out if out is not None else base64.b64decode(text)
 
 
-def b64_matches(buf: bytes, start: int, stop: int, values: Array) -> bool:
-    """Whether ``buf[start:stop]`` is exactly ``base64.b64encode`` of ``values``'s
-    bytes (the padded encoding, nothing else).
+def matches_b64(fh: IO[bytes], start: int, stop: int, values: Array) -> bool:
+    """Whether the file's bytes ``[start, stop)`` are exactly
+    ``base64.b64encode`` of ``values``'s bytes (the padded encoding only).
 
-    The core decodes the text and compares; without it the text is compared with
-    a fresh encoding, which is the same test (the padded encoding is unique).
+    The core decodes each piece of text and compares; without it each piece is
+    compared with a fresh encoding, which is the same test (the padded encoding
+    is unique).
     """
     data = _as_bytes(values)
+    if stop - start != encoded_size(data.size):
+        return False
     core = _core()
-    if core is not None:
-        return bool(core.b64_matches(buf, start, stop, data, _threads()))
-    return buf[start:stop] == base64.b64encode(data)
+    threads = _threads() if core is not None else 1
+    fh.seek(start)
+    buf = np.empty(encoded_size(min(PIECE, data.size)), dtype=np.uint8)
+    for lo in range(0, data.size, PIECE):
+        part = data[lo : lo + PIECE]
+        n = encoded_size(part.size)
+        if fh.readinto(memoryview(buf)[:n]) != n:
+            return False
+        if core is not None:
+            if not core.b64_matches(buf[:n], part, threads):
+                return False
+        elif buf[:n].tobytes() != base64.b64encode(part):
+            return False
+    return True

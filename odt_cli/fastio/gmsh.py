@@ -17,6 +17,7 @@ from ._text import (
     _chunks,
     _ints,
     _Lines,
+    _newlines,
     _numbers,
 )
 
@@ -179,7 +180,7 @@ class _Gmsh:
         if self.is_ascii:
             start = lines.pos
             block = lines.buf[start : lines.skip_to_end("Elements")]
-            if block.count(b"\n") != total:  # meshio reads one element per line
+            if _newlines(block) != total:  # meshio reads one element per line
                 raise Unsupported("one element per line expected")
             values = _numbers(block, np.int64)
             # one pass over all the numbers spares a range check per column

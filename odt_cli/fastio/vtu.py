@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import base64
+import os
 import sys
 import zlib
 from collections.abc import Mapping, Sequence
@@ -13,7 +14,7 @@ from typing import IO, Any, Literal
 
 import numpy as np
 
-from ._b64 import b64_matches, b64decode, b64encode
+from ._b64 import b64decode, matches_b64, write_b64
 from ._text import (
     Array,
     RawBlock,
@@ -365,27 +366,31 @@ class VtuWritten:
         """
         from xml.etree import ElementTree as ET
 
-        buf = Path(path).read_bytes()
-        if len(buf) != self.size:
-            raise ValueError(f"{len(buf)} bytes on disk, {self.size} written")
-        parser = ET.XMLParser()
-        at = 0
-        try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size != self.size:
+                raise ValueError(f"{size} bytes on disk, {self.size} written")
+            parser = ET.XMLParser()
+            at = 0
+            try:
+                for p in [*self.payloads, None]:
+                    stop = p.start if p is not None else size
+                    fh.seek(at)
+                    parser.feed(fh.read(stop - at))
+                    at = p.stop if p is not None else size
+                root = parser.close()
+            except ET.ParseError as err:  # a SyntaxError
+                raise ValueError(f"it is not well-formed XML ({err})") from None
+            self._check_tree(root)
             for p in self.payloads:
-                parser.feed(buf[at : p.start])
-                at = p.stop
-            parser.feed(buf[at:])
-            root = parser.close()
-        except ET.ParseError as err:  # a SyntaxError
-            raise ValueError(f"it is not well-formed XML ({err})") from None
-        self._check_tree(root)
-        for p in self.payloads:
-            count = np.array([p.values.nbytes], dtype=np.uint64)
-            if not (
-                b64_matches(buf, p.start, p.split, count)
-                and b64_matches(buf, p.split, p.stop, p.values)
-            ):
-                raise ValueError(f"the {p.name} array differs from what was written")
+                count = np.array([p.values.nbytes], dtype=np.uint64)
+                if not (
+                    matches_b64(fh, p.start, p.split, count)
+                    and matches_b64(fh, p.split, p.stop, p.values)
+                ):
+                    raise ValueError(
+                        f"the {p.name} array differs from what was written"
+                    )
         counts = np.bincount(self.types, minlength=256)
         return {VTK_CELLS[c][0]: int(counts[c]) for c in np.flatnonzero(counts)}
 
@@ -439,11 +444,9 @@ class _VtuOut:
             'format="binary">\n',
         )
         start = self.pos
-        self.pos += fh.write(
-            base64.b64encode(np.array([values.nbytes], dtype=np.uint64).tobytes())
-        )
+        self.pos += write_b64(fh, np.array([values.nbytes], dtype=np.uint64))
         split = self.pos
-        self.pos += fh.write(b64encode(values))
+        self.pos += write_b64(fh, values)
         self.payloads.append(_Payload(name, values, start, split, self.pos))
         self.text(fh, "\n</DataArray>\n")
 
