@@ -2,13 +2,17 @@
 // base64 (base64.cpp) for its .vtu arrays.  Registered by bindings.cpp's
 // NB_MODULE.
 #include <Python.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
 
 #include <algorithm>
 #include <cstdint>
+#include <string>
 #include <utility>
 #include <vector>
 
 #include "base64.hpp"
+#include "format.hpp"
 #include "bind_util.hpp"
 #include "parse.hpp"
 
@@ -57,6 +61,14 @@ nb::bytes new_bytes(std::size_t n, char*& data) {
   nb::bytes out(nullptr, n);
   data = PyBytes_AS_STRING(out.ptr());
   return out;
+}
+
+// A RowsText as a 1-D uint8 array owning its buffer; None for a null one.
+nb::object text_array(odt::RowsText text) {
+  if (text.data == nullptr) return nb::none();
+  nb::capsule owner(text.data, [](void* p) noexcept { odt::big_free(p); });
+  return nb::cast(Out<std::uint8_t>(reinterpret_cast<std::uint8_t*>(text.data),
+                                    {text.size}, owner));
 }
 
 }  // namespace
@@ -146,4 +158,38 @@ void bind_io(nb::module_& m) {
       },
       nb::arg("text"), nb::arg("byte"),
       "text.count(bytes([byte])), at memory speed.");
+  m.def(
+      "int_rows_text",
+      [](const In<index_t, nb::ndim<2>>& table, const std::vector<std::string>& seps,
+         int threads) {
+        require(threads >= 1, "int_rows_text: threads must be >= 1");
+        const std::size_t w = table.shape(1);
+        require(w >= 1 && seps.size() == w - 1,
+                "int_rows_text: one separator between each two columns");
+        odt::RowsText text;
+        {
+          nb::gil_scoped_release release;
+          text = odt::int_rows(table.data(), table.shape(0), w, seps, threads);
+        }
+        return text_array(text);
+      },
+      nb::arg("table"), nb::arg("seps"), nb::arg("threads"),
+      "The rows of an int64 table as text (a uint8 array): the values as '%d', "
+      "seps[j] between columns j and j + 1, a newline after each row.");
+  m.def(
+      "float_rows_text",
+      [](std::int64_t first_id, const In<double, nb::ndim<2>>& values, bool repr,
+         int threads) {
+        require(threads >= 1, "float_rows_text: threads must be >= 1");
+        odt::RowsText text;
+        {
+          nb::gil_scoped_release release;
+          text = odt::float_rows(first_id, values.data(), values.shape(0),
+                                 values.shape(1), repr, threads);
+        }
+        return text_array(text);
+      },
+      nb::arg("first_id"), nb::arg("values"), nb::arg("repr"), nb::arg("threads"),
+      "Rows 'id v0 v1 ...' as text (a uint8 array): ids from first_id as '%d', "
+      "values as '%.16e', or as repr() with repr; None if a value is not finite.");
 }

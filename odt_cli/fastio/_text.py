@@ -147,3 +147,55 @@ def _chunks(fmt: str, table: Array, rows: int = 20_000) -> Iterator[bytes]:
     for i in range(0, len(table), rows):
         part = table[i : i + rows]
         yield ((fmt * len(part)) % tuple(part.ravel().tolist())).encode()
+
+
+@functools.cache
+def _formatter() -> Any | None:
+    """The compiled core's row formatters (``csrc/format.cpp``), None if not built."""
+    try:
+        from odt_cli.engine import core
+
+        module = core.load()
+        module.int_rows_text  # noqa: B018  # an older build without them: Python
+    except Exception:  # noqa: BLE001  # any failure to load: Python formats
+        return None
+    return module
+
+
+def _int_rows(fmt: str, table: Array) -> Iterator[Any]:
+    """The text of ``table``'s rows by ``fmt``, a row of ``%d`` between literal
+    separators ending in a newline (as :func:`_chunks` gives it, 20x faster)."""
+    parts = fmt.split("%d")
+    core = _formatter()
+    if (
+        core is None
+        or len(parts) != table.shape[1] + 1
+        or parts[0]
+        or parts[-1] != "\n"
+    ):
+        yield from _chunks(fmt, table)
+        return
+    from odt_cli.engine.core import threads
+
+    table = np.ascontiguousarray(table, dtype=np.int64)
+    yield core.int_rows_text(table, parts[1:-1], threads())
+
+
+def _float_rows(values: Array, *, repr_: bool) -> Iterator[Any]:
+    """Rows ``i v...`` (``i`` from 1) of a float table as ``"%d" + " %.16e" * w``
+    (or ``" %r"`` with ``repr_``) and a newline, as :func:`_chunks` gives them."""
+    w = values.shape[1]
+    core = _formatter()
+    text = None
+    if core is not None:
+        from odt_cli.engine.core import threads
+
+        floats = np.ascontiguousarray(values, dtype=np.float64)
+        text = core.float_rows_text(1, floats, repr_, threads())
+    if text is not None:  # None: a value that is not finite; Python says it
+        yield text
+        return
+    table = np.empty((len(values), 1 + w), dtype=object)
+    table[:, 0] = np.arange(1, len(values) + 1).tolist()
+    table[:, 1:] = values
+    yield from _chunks("%d" + (" %r" if repr_ else " %.16e") * w + "\n", table)

@@ -14,7 +14,8 @@ from ._text import (
     RawBlock,
     RawMesh,
     Unsupported,
-    _chunks,
+    _float_rows,
+    _int_rows,
     _ints,
     _Lines,
     _newlines,
@@ -535,22 +536,24 @@ def write_gmsh22(
     with open(path, "wb") as fh:
         fh.write(b"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n")
         fh.write(f"$Nodes\n{len(points)}\n".encode())
-        # ids as floats: "%d" prints them as integers, exactly below 2**53
-        table = np.column_stack([np.arange(1, len(points) + 1), points])
-        for chunk in _chunks("%d %.16e %.16e %.16e\n", table.astype(np.float64)):
+        for chunk in _float_rows(points.astype(np.float64, copy=False), repr_=False):
             fh.write(chunk)
         fh.write(b"$EndNodes\n$Elements\n")
         fh.write(f"{sum(len(b) for _, b, _ in blocks)}\n".encode())
         first = 1
         for code, block, fcd in blocks:
             ntags, n_nodes = fcd.shape[1], block.shape[1]
-            row = f"%d {code} {ntags} " + " ".join(["%d"] * ntags) + " "
+            # meshio's row: f"%d {code} {ntags} " + tags + " " + nodes, with
+            # the type and tag count as columns of their own
+            row = "%d %d %d " + " ".join(["%d"] * ntags) + " "
             row += " ".join(["%d"] * n_nodes) + "\n"
-            table = np.empty((len(block), 1 + ntags + n_nodes), dtype=np.int64)
+            table = np.empty((len(block), 3 + ntags + n_nodes), dtype=np.int64)
             table[:, 0] = np.arange(first, first + len(block))
-            table[:, 1 : 1 + ntags] = fcd
-            table[:, 1 + ntags :] = block + np.array(1, dtype=block.dtype)
-            for chunk in _chunks(row, table):
+            table[:, 1] = code
+            table[:, 2] = ntags
+            table[:, 3 : 3 + ntags] = fcd
+            table[:, 3 + ntags :] = block + np.array(1, dtype=block.dtype)
+            for chunk in _int_rows(row, table):
                 fh.write(chunk)
             first += len(block)
         fh.write(b"$EndElements\n")
@@ -559,9 +562,8 @@ def write_gmsh22(
             fh.write(
                 f'${section}\n1\n"{name}"\n1\n0.0\n3\n0\n{n_comp}\n{len(values)}\n'.encode()
             )
-            table = np.empty((len(values), 1 + n_comp), dtype=object)
-            table[:, 0] = np.arange(1, len(values) + 1).tolist()
-            table[:, 1:] = values.reshape(len(values), n_comp)
-            for chunk in _chunks("%d" + " %r" * n_comp + "\n", table):
+            # Python floats (checked above): float64 holds each exactly
+            floats = values.reshape(len(values), n_comp).astype(np.float64)
+            for chunk in _float_rows(floats, repr_=True):
                 fh.write(chunk)
             fh.write(f"$End{section}\n".encode())
