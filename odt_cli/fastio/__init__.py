@@ -1,4 +1,4 @@
-"""Fast readers and writers for the common mesh formats, in numpy alone.
+"""Fast readers and writers for the common mesh formats, in numpy and the core.
 
 meshio parses most formats line by line in Python, and importing it costs more than
 reading a small mesh.  The readers here parse whole sections at once with
@@ -12,13 +12,18 @@ whose error handling then speaks.
 Readers: Gmsh MSH 2.2 and 4.1 (ASCII and binary), Medit ``.mesh`` (ASCII) and VTK
 XML ``.vtu`` (inline ASCII or base64, zlib-compressed or not).  Writers: Gmsh 2.2
 ASCII, byte for byte as meshio writes it, and ``.vtu`` with uncompressed inline
-base64 arrays (the layout VTK itself writes).
+base64 arrays (the layout VTK itself writes).  A writer may return an account of
+what it wrote with a ``check(path)`` method (``.vtu``: :class:`vtu.VtuWritten`),
+which :mod:`odt_cli.io` runs on the file in place of reading it back whole.
 
 One module per format (``gmsh``, ``medit``, ``vtu``: reader and writer) over
-``_text`` (the raw mesh, the refusal, the text helpers).  The package imports
-neither meshio nor anything of ``odt_cli`` but the compiled core's number parser
-(``csrc/parse.cpp``, 5-10 times ``np.fromstring``; numpy's where the core is not
-built); it knows nothing of errors shown to users.
+``_text`` (the raw mesh, the refusal, the text helpers) and ``_b64`` (base64).
+The package imports neither meshio nor anything of ``odt_cli`` but the compiled
+core: its number parser (``csrc/parse.cpp``; the 1M-tet cube's ``$Elements``
+in 0.08 s, ``np.fromstring`` 0.27 s), its row formatters for Gmsh text
+(``csrc/format.cpp``, a tenth of ``%``'s time) and its base64
+(``csrc/base64.cpp``); Python and numpy do each where the core is not built, to
+the same bytes.  It knows nothing of errors shown to users.
 """
 
 from __future__ import annotations
@@ -72,7 +77,7 @@ READERS: dict[str, Callable[[bytes], RawMesh]] = {
 }
 
 
-WRITERS: dict[str, Callable[..., None]] = {
+WRITERS: dict[str, Callable[..., object]] = {
     "gmsh22": write_gmsh22,
     "vtu": write_vtu,
 }
