@@ -21,17 +21,26 @@ using namespace odt::bind;
 
 namespace {
 
+// text[start, stop) of a bytes object, stop -1 for its end.
+std::pair<const char*, std::size_t> span_of(const nb::bytes& text, std::size_t start,
+                                            std::ptrdiff_t stop) {
+  const std::size_t end = stop < 0 ? text.size() : static_cast<std::size_t>(stop);
+  require(start <= end && end <= text.size(), "text range out of bounds");
+  return {text.c_str() + start, end - start};
+}
+
 // The numbers of text as a new 1-D array, None at a token that is not one.
 // The array owns room for max_numbers(size) values, of which the parse
 // touches only what it writes (address space, not memory).
 template <typename T, typename Parse>
-nb::object parse_into_array(const nb::bytes& text, int threads, Parse parse) {
-  T* data = odt::big_alloc<T>(odt::max_numbers(text.size()));
+nb::object parse_into_array(const char* text, std::size_t size, int threads,
+                            Parse parse) {
+  T* data = odt::big_alloc<T>(odt::max_numbers(size));
   nb::capsule owner(data, [](void* p) noexcept { odt::big_free(p); });
   std::ptrdiff_t n;
   {
     nb::gil_scoped_release release;  // the bytes object is immutable
-    n = parse(text.c_str(), text.size(), threads, data);
+    n = parse(text, size, threads, data);
   }
   if (n < 0) return nb::none();
   return nb::cast(Out<T>(data, {static_cast<std::size_t>(n)}, owner));
@@ -76,16 +85,18 @@ nb::object text_array(odt::RowsText text) {
 void bind_io(nb::module_& m) {
   m.def(
       "parse_numbers",
-      [](const nb::bytes& text, bool ints, int threads) {
+      [](const nb::bytes& text, bool ints, int threads, std::size_t start,
+         std::ptrdiff_t stop) {
         require(threads >= 1, "parse_numbers: threads must be >= 1");
-        return ints ? parse_into_array<index_t>(text, threads, odt::parse_ints)
-                    : parse_into_array<double>(text, threads, odt::parse_doubles);
+        const auto [data, size] = span_of(text, start, stop);
+        return ints ? parse_into_array<index_t>(data, size, threads, odt::parse_ints)
+                    : parse_into_array<double>(data, size, threads, odt::parse_doubles);
       },
-      nb::arg("text"), nb::arg("ints"), nb::arg("threads"),
-      "Whitespace-separated numbers of text as float64 (or int64 with ints), as "
-      "np.fromstring(text, sep=' ') gives them; None at a token that is not one "
-      "(a hex float, an integer with a point, ...).");
-
+      nb::arg("text"), nb::arg("ints"), nb::arg("threads"), nb::arg("start") = 0,
+      nb::arg("stop") = -1,
+      "Whitespace-separated numbers of text[start:stop] (stop -1: to the end) as "
+      "float64 (or int64 with ints), as np.fromstring(text, sep=' ') gives them; "
+      "None at a token that is not one (a hex float, an integer with a point, ...).");
   m.def(
       "b64encode",
       [](const Bytes1D& data, int threads) {
@@ -149,15 +160,16 @@ void bind_io(nb::module_& m) {
       "base64.b64encode(expected's bytes), checked by decoding them.");
   m.def(
       "count_byte",
-      [](const nb::bytes& text, int byte) {
+      [](const nb::bytes& text, int byte, std::size_t start, std::ptrdiff_t stop) {
         require(0 <= byte && byte < 256, "count_byte: byte must be 0..255");
+        const auto [data, size] = span_of(text, start, stop);
         nb::gil_scoped_release release;
-        const char c = static_cast<char>(byte);
         return static_cast<std::size_t>(
-            std::count(text.c_str(), text.c_str() + text.size(), c));
+            std::count(data, data + size, static_cast<char>(byte)));
       },
-      nb::arg("text"), nb::arg("byte"),
-      "text.count(bytes([byte])), at memory speed.");
+      nb::arg("text"), nb::arg("byte"), nb::arg("start") = 0, nb::arg("stop") = -1,
+      "text[start:stop].count(bytes([byte])) (stop -1: to the end), at memory "
+      "speed.");
   m.def(
       "int_rows_text",
       [](const In<index_t, nb::ndim<2>>& table, const std::vector<std::string>& seps,

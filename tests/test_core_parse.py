@@ -142,3 +142,40 @@ def test_any_float_list(values: list[float], spaced: bool) -> None:
     got = assert_agrees(text, ints=False, threads=1)
     if values:
         assert got is not None and len(got) == len(values)
+
+
+def test_a_range_parses_as_its_slice() -> None:
+    """Sections of a file are parsed in place: text[start:stop], never a copy."""
+    rng = np.random.default_rng(11)
+    text = (" ".join(str(v) for v in rng.integers(-999, 99_999, 400_000))).encode()
+    for start, stop in [(0, len(text)), (1, 9), (3, 2_000_001), (5, 5), (17, -1)]:
+        end = len(text) if stop == -1 else stop
+        for ints in (True, False):
+            got = _core.parse_numbers(text, ints, 2, start, stop)
+            ref = _core.parse_numbers(text[start:end], ints, 2)
+            np.testing.assert_array_equal(got, ref)
+            assert got.dtype == ref.dtype
+        assert _core.count_byte(text, ord(" "), start, stop) == text[start:end].count(
+            b" "
+        )
+    for start, stop in [(2, 1), (0, len(text) + 1), (len(text) + 1, -1)]:
+        with pytest.raises(ValueError):
+            _core.parse_numbers(text, True, 1, start, stop)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_numbers_of_a_range_whatever_parses_them(monkeypatch, compiled) -> None:
+    from odt_cli.fastio import _text
+
+    if not compiled:
+        monkeypatch.setattr(_text, "_compiled_parser", lambda: None)
+    buf = b"$Nodes\n2\n1 0.5 1e3\n2 -0 7\n  \n$EndNodes\n"
+    start = buf.index(b"1 0.5")
+    stop = buf.index(b"$End")
+    np.testing.assert_array_equal(
+        _numbers(buf, np.float64, start, stop), [1, 0.5, 1e3, 2, -0.0, 7]
+    )
+    blank = buf.index(b"  \n")
+    for lo, hi in [(blank, blank + 3), (blank, blank)]:  # nothing but whitespace
+        got = _numbers(buf, np.int64, lo, hi)
+        assert got.dtype == np.int64 and got.size == 0

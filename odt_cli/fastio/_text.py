@@ -42,20 +42,27 @@ class RawMesh:
 
 
 # ------------------------------------------------------------------- helpers
-def _numbers(block: bytes, dtype: npt.DTypeLike) -> Array:
-    """Parse whitespace-separated numbers; raise on anything else.
+def _numbers(
+    buf: bytes, dtype: npt.DTypeLike, start: int = 0, stop: int | None = None
+) -> Array:
+    """Parse the whitespace-separated numbers of ``buf[start:stop]``; raise on
+    anything else.
 
-    The compiled parser gives np.fromstring's values; a token it refuses (a hex
+    The compiled parser gives np.fromstring's values, and reads the range in
+    place (a section of a large file is not copied); a token it refuses (a hex
     float, ``1.0`` among integers, ...) goes to numpy, which decides.
     """
-    if not block or block.isspace():  # np.fromstring makes one bogus number of it
-        return np.empty(0, dtype=dtype)
+    stop = len(buf) if stop is None else stop
     kind = np.dtype(dtype)
     parse = _compiled_parser()
-    if parse is not None and type(block) is bytes and kind in _PARSED:
-        values = parse(block, kind == np.int64)
+    if parse is not None and type(buf) is bytes and kind in _PARSED:
+        # all whitespace gives no numbers here, as below
+        values = parse(buf, kind == np.int64, start, stop)
         if values is not None:
             return values
+    block = buf if (start, stop) == (0, len(buf)) else buf[start:stop]
+    if not block or block.isspace():  # np.fromstring makes one bogus number of it
+        return np.empty(0, dtype=dtype)
     return np.fromstring(block, dtype=dtype, sep=" ")
 
 
@@ -63,25 +70,28 @@ _PARSED = (np.dtype(np.float64), np.dtype(np.int64))
 
 
 @functools.cache
-def _compiled_parser() -> Callable[[bytes, bool], Array | None] | None:
-    """``(text, ints) -> array | None`` of the compiled core, None if not built."""
+def _compiled_parser() -> Callable[[bytes, bool, int, int], Array | None] | None:
+    """``(text, ints, start, stop) -> array | None`` of the compiled core, None if
+    it is not built."""
     try:
         from odt_cli.engine import core
 
         parse = core.load().parse_numbers
     except Exception:  # noqa: BLE001  # any failure to load: numpy parses
         return None
-    return lambda text, ints: parse(text, ints, core.threads())
+    return lambda text, ints, start, stop: parse(
+        text, ints, core.threads(), start, stop
+    )
 
 
-def _newlines(block: bytes) -> int:
-    """``block.count(b"\\n")``, by the core where it is built (5x faster)."""
+def _newlines(buf: bytes, start: int, stop: int) -> int:
+    """``buf[start:stop].count(b"\\n")``, by the core in place where it is built."""
     try:
         from odt_cli.engine import core
 
-        return int(core.load().count_byte(block, 10))
+        return int(core.load().count_byte(buf, 10, start, stop))
     except Exception:  # noqa: BLE001  # not built, or built without it
-        return block.count(b"\n")
+        return buf[start:stop].count(b"\n")
 
 
 def _ints(values: Array) -> Array:

@@ -149,10 +149,10 @@ class _Gmsh:
             np.array(words[1::-1], dtype=int)  # meshio's check: ValueError
         lines.skip_to_end("PhysicalNames")
 
-    def _block(self, name: str) -> bytes:
-        """The ASCII text from here to the ``$End<name>`` line."""
+    def _block(self, name: str, dtype: npt.DTypeLike) -> Array:
+        """The numbers of the ASCII text from here to the ``$End<name>`` line."""
         start = self.lines.pos
-        return self.lines.buf[start : self.lines.skip_to_end(name)]
+        return _numbers(self.lines.buf, dtype, start, self.lines.skip_to_end(name))
 
     def _nodes2(self) -> None:
         lines = self.lines
@@ -160,7 +160,7 @@ class _Gmsh:
         if n <= 0:
             raise Unsupported("no nodes")
         if self.is_ascii:
-            values = _numbers(self._block("Nodes"), np.float64)
+            values = self._block("Nodes", np.float64)
             if values.size != 4 * n:
                 raise Unsupported("node count")
             table = values.reshape(n, 4)
@@ -180,10 +180,10 @@ class _Gmsh:
         runs: list[tuple[int, int, Array, Array]] = []
         if self.is_ascii:
             start = lines.pos
-            block = lines.buf[start : lines.skip_to_end("Elements")]
-            if _newlines(block) != total:  # meshio reads one element per line
-                raise Unsupported("one element per line expected")
-            values = _numbers(block, np.int64)
+            stop = lines.skip_to_end("Elements")
+            if _newlines(lines.buf, start, stop) != total:  # one element a line
+                raise Unsupported("one element per line expected")  # as meshio
+            values = _numbers(lines.buf, np.int64, start, stop)
             # one pass over all the numbers spares a range check per column
             # (strided, 3x slower) before the int32 casts below
             fits_int32 = _fits_int32(values)
@@ -327,7 +327,7 @@ class _Gmsh:
         integer_tags = [int(lines.text()) for _ in range(int(lines.text()))]
         n_components, n_items = integer_tags[1], integer_tags[2]
         if self.is_ascii:
-            values = _numbers(self._block(name), np.float64)
+            values = self._block(name, np.float64)
             if values.size != n_items * (1 + n_components):
                 raise Unsupported("data count")
             data = values.reshape(n_items, 1 + n_components)[:, 1:]
@@ -348,7 +348,7 @@ class _Gmsh:
         """A reader of a v4 section: binary items, or ASCII numbers in order."""
         if not self.is_ascii:
             return _Reader(self.lines, name)
-        tokens = _numbers(self._block(name), np.int64 if ints else np.float64)
+        tokens = self._block(name, np.int64 if ints else np.float64)
         return _Reader(None, name, tokens, ints=ints)
 
     def _mesh(self) -> RawMesh:

@@ -61,7 +61,7 @@ def read_medit(buf: bytes) -> RawMesh:
             end = len(buf)
         else:
             raise Unsupported("data ends early")
-        values = _numbers(buf[start:end], dtype)
+        values = _numbers(buf, dtype, start, end)
         if values.size != n * width:
             raise Unsupported("data count")
         lines.pos = end
