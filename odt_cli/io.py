@@ -1,4 +1,4 @@
-"""The meshio adapter: the only module that reads or writes mesh files.
+"""The meshio adapter: every mesh file is read and written through this module.
 
 meshio has sharp edges, each handled here (verified on meshio 5.3.5):
 
@@ -421,7 +421,7 @@ def _check_written(tmp: Path, reader: str, mesh: TetMesh, written: Any) -> None:
     0.35 s).  Any other file is read back whole.
     """
     counts: dict[str, int] | None = None
-    back = None
+    back: Any = None
     try:
         if hasattr(written, "check"):
             counts = written.check(tmp)
@@ -439,7 +439,7 @@ def _check_written(tmp: Path, reader: str, mesh: TetMesh, written: Any) -> None:
             "was not written"
         ) from None
     if counts is not None:
-        n_points, n_tets = written.n_points, counts.get("tetra", 0)
+        n_points, n_tets = int(written.n_points), counts.get("tetra", 0)
     else:
         n_points = len(back.points)
         n_tets = sum(len(b.data) for b in back.cells if b.type == "tetra")

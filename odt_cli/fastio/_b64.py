@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import functools
+from io import BufferedReader
 from typing import IO, Any
 
 import numpy as np
@@ -58,13 +59,13 @@ def write_b64(fh: IO[bytes], values: Array) -> int:
     data = _as_bytes(values)
     core = _core()
     if core is None:
-        return fh.write(base64.b64encode(data))
+        return fh.write(base64.b64encode(data.data))
     threads = _threads()
     out = np.empty(encoded_size(min(PIECE, data.size)), dtype=np.uint8)
     written = 0
     for lo in range(0, data.size, PIECE):
         n = core.b64encode_into(data[lo : lo + PIECE], out, threads)
-        written += fh.write(out[:n])
+        written += fh.write(out.data[:n])
     return written
 
 
@@ -75,7 +76,7 @@ def b64decode(text: str | bytes) -> bytes:
     return out if out is not None else base64.b64decode(text)
 
 
-def matches_b64(fh: IO[bytes], start: int, stop: int, values: Array) -> bool:
+def matches_b64(fh: BufferedReader, start: int, stop: int, values: Array) -> bool:
     """Whether the file's bytes ``[start, stop)`` are exactly
     ``base64.b64encode`` of ``values``'s bytes (the padded encoding only).
 
@@ -93,11 +94,11 @@ def matches_b64(fh: IO[bytes], start: int, stop: int, values: Array) -> bool:
     for lo in range(0, data.size, PIECE):
         part = data[lo : lo + PIECE]
         n = encoded_size(part.size)
-        if fh.readinto(memoryview(buf)[:n]) != n:
+        if fh.readinto(buf.data[:n]) != n:
             return False
         if core is not None:
             if not core.b64_matches(buf[:n], part, threads):
                 return False
-        elif buf[:n].tobytes() != base64.b64encode(part):
+        elif buf[:n].tobytes() != base64.b64encode(part.data):
             return False
     return True

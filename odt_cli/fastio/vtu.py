@@ -392,7 +392,8 @@ class VtuWritten:
                         f"the {p.name} array differs from what was written"
                     )
         counts = np.bincount(self.types, minlength=256)
-        return {VTK_CELLS[c][0]: int(counts[c]) for c in np.flatnonzero(counts)}
+        present = np.flatnonzero(counts).tolist()
+        return {VTK_CELLS[c][0]: int(counts[c]) for c in present}
 
     def _check_tree(self, root: Any) -> None:
         grids = list(root)
