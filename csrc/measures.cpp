@@ -207,41 +207,83 @@ namespace {
 // their computed r within 1.5e-15: under this, with room to spare.
 constexpr double PSEUDO_ANGLE_TIE = 1e-14;
 
-// Smallest and largest of the six interior dihedral angles from the face
-// normals: min and max of atan2(s, c) over the pairs, bit for bit, with atan2
-// on the pairs whose pseudo-angle is within PSEUDO_ANGLE_TIE of the extreme
-// (and on any pair with s + |c| zero or not finite, which r cannot rank).
-inline void dihedral_extremes(const double nrm[4][3], double& lo, double& hi) {
-  double s[6], c[6], r[6];
-  bool ranked[6];
+// The lane part of tet_measures over a block: six times the volume, the
+// radius ratio, the six normal pairs' (s, c) and pseudo-angle r with whether
+// r ranks (dihedral_extremes' first loop), the ODT energy share.
+struct MeasureLanes {
+  double vol6[kBlock], rho[kBlock], energy[kBlock];
+  double s[6][kBlock], c[6][kBlock], r[6][kBlock], ranked[6][kBlock];
+};
+
+ODT_LANES
+void measure_lanes(const CornerBlock& __restrict b, MeasureLanes& __restrict m) {
+  for (index_t i = 0; i < b.n; ++i) {
+    const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
+    const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
+    const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
+    const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
+    const double* p[4] = {p0, p1, p2, p3};
+    double vol6;
+    m.rho[i] = radius_ratio_and_volume(p0, p1, p2, p3, vol6);
+    m.vol6[i] = vol6;
+    double nrm[4][3];
+    face_normals(p, nrm);
+    // the pairs (u, w), u < w, in dihedral_extremes' order, and the edges'
+    // squared lengths in the same order; unrolled, so the loop over lanes is
+    // one body the vectoriser takes
+    constexpr int PU[6] = {0, 0, 0, 1, 1, 2};
+    constexpr int PW[6] = {1, 2, 3, 2, 3, 3};
+#pragma GCC unroll 6
+    for (int e = 0; e < 6; ++e) {
+      const int u = PU[e], w = PW[e];
+      const double cx = nrm[u][1] * nrm[w][2] - nrm[u][2] * nrm[w][1];
+      const double cy = nrm[u][2] * nrm[w][0] - nrm[u][0] * nrm[w][2];
+      const double cz = nrm[u][0] * nrm[w][1] - nrm[u][1] * nrm[w][0];
+      const double dot =
+          nrm[u][0] * nrm[w][0] + nrm[u][1] * nrm[w][1] + nrm[u][2] * nrm[w][2];
+      const double se = std::sqrt(cx * cx + cy * cy + cz * cz);
+      const double ce = -dot;
+      const double den = se + std::fabs(ce);
+      m.s[e][i] = se;
+      m.c[e][i] = ce;
+      m.r[e][i] = ce / den;
+      // den - den == 0 exactly when den is finite (std::isfinite, as a select)
+      m.ranked[e][i] = (den > 0.0) & (den - den == 0.0) ? 1.0 : 0.0;
+    }
+    double l2 = 0.0;
+#pragma GCC unroll 6
+    for (int e = 0; e < 6; ++e) {
+      const double* a = p[PU[e]];
+      const double* w = p[PW[e]];
+      l2 += (a[0] - w[0]) * (a[0] - w[0]) + (a[1] - w[1]) * (a[1] - w[1]) +
+            (a[2] - w[2]) * (a[2] - w[2]);
+    }
+    // the tet's share |V| sum(l^2) / 20 of the ODT energy (quality.odt_energies)
+    m.energy[i] = std::fabs(vol6) / 6.0 * l2 / 20.0;
+  }
+}
+
+// Smallest and largest of lane i's six interior dihedral angles: min and max
+// of atan2(s, c) over the pairs, bit for bit, with atan2 on the pairs whose
+// pseudo-angle is within PSEUDO_ANGLE_TIE of the extreme (and on any pair with
+// s + |c| zero or not finite, which r cannot rank).
+inline void extremes_of(const MeasureLanes& m, index_t i, double& lo, double& hi) {
   double r_max = -std::numeric_limits<double>::infinity();
   double r_min = std::numeric_limits<double>::infinity();
-  int e = 0;
-  for (int i = 0; i < 4; ++i) {
-    for (int j = i + 1; j < 4; ++j, ++e) {
-      const double cx = nrm[i][1] * nrm[j][2] - nrm[i][2] * nrm[j][1];
-      const double cy = nrm[i][2] * nrm[j][0] - nrm[i][0] * nrm[j][2];
-      const double cz = nrm[i][0] * nrm[j][1] - nrm[i][1] * nrm[j][0];
-      const double dot =
-          nrm[i][0] * nrm[j][0] + nrm[i][1] * nrm[j][1] + nrm[i][2] * nrm[j][2];
-      s[e] = std::sqrt(cx * cx + cy * cy + cz * cz);
-      c[e] = -dot;
-      const double den = s[e] + std::fabs(c[e]);
-      ranked[e] = den > 0.0 && std::isfinite(den);
-      if (ranked[e]) {
-        r[e] = c[e] / den;
-        r_max = std::max(r_max, r[e]);
-        r_min = std::min(r_min, r[e]);
-      }
+  for (int e = 0; e < 6; ++e) {
+    if (m.ranked[e][i] != 0.0) {
+      r_max = std::max(r_max, m.r[e][i]);
+      r_min = std::min(r_min, m.r[e][i]);
     }
   }
   lo = std::numeric_limits<double>::infinity();
   hi = -std::numeric_limits<double>::infinity();
-  for (e = 0; e < 6; ++e) {
-    const bool small = !ranked[e] || r[e] >= r_max - PSEUDO_ANGLE_TIE;
-    const bool large = !ranked[e] || r[e] <= r_min + PSEUDO_ANGLE_TIE;
+  for (int e = 0; e < 6; ++e) {
+    const bool ranked = m.ranked[e][i] != 0.0;
+    const bool small = !ranked || m.r[e][i] >= r_max - PSEUDO_ANGLE_TIE;
+    const bool large = !ranked || m.r[e][i] <= r_min + PSEUDO_ANGLE_TIE;
     if (!small && !large) continue;
-    const double ang = std::atan2(s[e], c[e]);
+    const double ang = std::atan2(m.s[e][i], m.c[e][i]);
     if (small) lo = std::min(lo, ang);
     if (large) hi = std::max(hi, ang);
   }
@@ -250,36 +292,36 @@ inline void dihedral_extremes(const double nrm[4][3], double& lo, double& hi) {
 }  // namespace
 
 void tet_measures(Points points, Tets tets, double* out, int threads) {
-  parallel_for(0, tets.n, threads, [&](index_t t) {
-    const index_t* c = tets[t];
-    const double* p[4] = {points[c[0]], points[c[1]], points[c[2]], points[c[3]]};
-    double vol6;
-    const double rho = radius_ratio_and_volume(p[0], p[1], p[2], p[3], vol6);
-    double nrm[4][3];
-    face_normals(p, nrm);
-    // interior dihedral angle = pi - angle between the outward normals, by atan2
-    // as quality.dihedral_angles (accurate near 0 and pi); only the smallest and
-    // largest are needed, so the six are ranked first by a pseudo-angle and
-    // atan2 runs on the few that can be extreme (dihedral_extremes)
-    double lo, hi;
-    dihedral_extremes(nrm, lo, hi);
-    double l2 = 0.0;
-    for (int i = 0; i < 4; ++i) {
-      for (int j = i + 1; j < 4; ++j) {
-        l2 += (p[i][0] - p[j][0]) * (p[i][0] - p[j][0]) +
-              (p[i][1] - p[j][1]) * (p[i][1] - p[j][1]) +
-              (p[i][2] - p[j][2]) * (p[i][2] - p[j][2]);
-      }
-    }
-    double* row = out + MEASURE_COLUMNS * t;
-    row[0] = vol6;
-    row[1] = std::max(rho, 0.0);
-    row[2] = lo;
-    row[3] = hi;
-    row[4] = std::fabs(corner_mean_ratio(p[0], p[1], p[2], p[3]));
-    // the tet's share |V| sum(l^2) / 20 of the ODT energy (quality.odt_energies)
-    row[5] = std::fabs(vol6) / 6.0 * l2 / 20.0;
-  });
+  // interior dihedral angle = pi - angle between the outward normals, by atan2
+  // as quality.dihedral_angles (accurate near 0 and pi); only the smallest and
+  // largest are needed, so the six are ranked first by a pseudo-angle and
+  // atan2 runs on the few that can be extreme (measure_lanes, extremes_of)
+  const index_t blocks = (tets.n + kBlock - 1) / kBlock;
+  parallel_for(
+      0, blocks, threads,
+      [&](index_t blk) {
+        thread_local CornerBlock b;
+        thread_local MeasureLanes m;
+        const index_t first = blk * kBlock;
+        b.gather(points, tets, first, std::min(kBlock, tets.n - first));
+        measure_lanes(b, m);
+        for (index_t i = 0; i < b.n; ++i) {
+          double lo, hi;
+          extremes_of(m, i, lo, hi);
+          const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
+          const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
+          const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
+          const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
+          double* row = out + MEASURE_COLUMNS * (first + i);
+          row[0] = m.vol6[i];
+          row[1] = std::max(m.rho[i], 0.0);
+          row[2] = lo;
+          row[3] = hi;
+          row[4] = std::fabs(corner_mean_ratio(p0, p1, p2, p3));
+          row[5] = m.energy[i];
+        }
+      },
+      16);
 }
 
 double best_apex_radius_ratio(const double* pa, const double* pb, const double* pc) {
