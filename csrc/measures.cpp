@@ -162,32 +162,49 @@ bool carried_qualities(Points points, Tets tets, int metric, Vec<const double> o
   return true;
 }
 
+namespace {
+
+// How many tets of a block are clearly inverted (6 V < -floor) and flat or
+// inverted (6 V <= floor), floor = 6e-12 l^3 (l the longest edge, l^3 without
+// pow): counted in doubles by lane, exact far below 2^53.
+ODT_LANES
+void flat_counts(const CornerBlock& __restrict b, double& inverted, double& flat) {
+  double ni = 0.0, nf = 0.0;
+  for (index_t i = 0; i < b.n; ++i) {
+    const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
+    const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
+    const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
+    const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
+    const double vol6 = corner_volume6(p0, p1, p2, p3);
+    const double l2 = longest_edge2(p0, p1, p2, p3);
+    const double floor = 6e-12 * (l2 * std::sqrt(l2));
+    ni += vol6 < -floor ? 1.0 : 0.0;
+    nf += vol6 <= floor ? 1.0 : 0.0;
+  }
+  inverted = ni;
+  flat = nf;
+}
+
+}  // namespace
+
 void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
                        std::int64_t& flat, int threads) {
   // integer counts per fixed block, summed after: the same for any thread count
-  constexpr index_t block = 16384;
-  const index_t blocks = (tets.n + block - 1) / block;
+  const index_t blocks = (tets.n + kBlock - 1) / kBlock;
   std::vector<std::int64_t> inv(static_cast<std::size_t>(blocks), 0);
   std::vector<std::int64_t> fl(static_cast<std::size_t>(blocks), 0);
   parallel_for(
       0, blocks, threads,
-      [&](index_t b) {
-        std::int64_t ni = 0, nf = 0;
-        const index_t end = std::min(tets.n, (b + 1) * block);
-        for (index_t t = b * block; t < end; ++t) {
-          const index_t* c = tets[t];
-          const double *p0 = points[c[0]], *p1 = points[c[1]];
-          const double *p2 = points[c[2]], *p3 = points[c[3]];
-          const double vol6 = corner_volume6(p0, p1, p2, p3);
-          const double l2 = longest_edge2(p0, p1, p2, p3);
-          const double floor = 6e-12 * (l2 * std::sqrt(l2));  // l^3, without pow
-          if (vol6 < -floor) ++ni;
-          if (vol6 <= floor) ++nf;
-        }
-        inv[static_cast<std::size_t>(b)] = ni;
-        fl[static_cast<std::size_t>(b)] = nf;
+      [&](index_t blk) {
+        thread_local CornerBlock b;
+        const index_t first = blk * kBlock;
+        b.gather(points, tets, first, std::min(kBlock, tets.n - first));
+        double ni, nf;
+        flat_counts(b, ni, nf);
+        inv[static_cast<std::size_t>(blk)] = static_cast<std::int64_t>(ni);
+        fl[static_cast<std::size_t>(blk)] = static_cast<std::int64_t>(nf);
       },
-      1);
+      16);
   inverted = 0;
   flat = 0;
   for (index_t b = 0; b < blocks; ++b) {
