@@ -8,7 +8,12 @@
 // and division are correctly rounded in every width), so the same bits.
 #pragma once
 
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && defined(__linux__)
+#include <cstddef>  // defines __GLIBC__ where the C library is glibc
+
+// The clones are picked through an ifunc, which glibc provides (not musl):
+// elsewhere each loop is compiled once, for the baseline.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && \
+    defined(__GLIBC__)
 #define ODT_LANES __attribute__((target_clones("avx2", "default")))
 #else
 #define ODT_LANES
