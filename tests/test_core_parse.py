@@ -61,6 +61,36 @@ def test_ints_equal_numpy() -> None:
     assert got is not None and np.array_equal(got, v)
 
 
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_short_ints_of_every_length_equal_numpy(threads: int) -> None:
+    """Up to 7 digits are read eight characters at a time: every length, sign,
+    leading zeros and separator, near the end of the text too, in pieces."""
+    rng = np.random.default_rng(9)
+    n = 150_000  # above 1 MB of text: several pieces
+    digits = rng.integers(1, 21, n)
+    seps = [" ", "\n", "\t", " \r\n", "  "]
+    tokens = []
+    for i, k in enumerate(digits):
+        body = "".join(str(d) for d in rng.integers(0, 10, int(k)))
+        sign = ("-", "+", "", "")[i % 4]
+        tokens.append(sign + body + seps[i % 5])
+    for tail in ("7", "-12", "1234567", "12345678", "+0001"):
+        text = ("".join(tokens) + tail).encode()
+        got = assert_agrees(text, ints=True, threads=threads)
+        if got is None:  # some 19-20 digit token does not fit int64: numpy's call
+            assert numpy_parse(text, True) is None or digits.max() >= 19
+        else:
+            assert len(got) == n + 1 and got[-1] == int(tail)
+    short = "".join(t for t, k in zip(tokens, digits, strict=True) if k < 19)
+    got = assert_agrees(short.encode(), ints=True, threads=threads)
+    assert got is not None and len(got) == int((digits < 19).sum())
+
+
+@pytest.mark.parametrize("text", [b"12a 3", b"1-2", b"123456-", b"-a1", b"1234567a"])
+def test_digits_then_other_characters_are_refused(text: bytes) -> None:
+    assert _core.parse_numbers(text + b" 1 2 3 4 5 6 7 8", True, 1) is None
+
+
 def test_pieces_join_in_order() -> None:
     """Blocks above 1 MB are parsed in pieces: same array for any thread count."""
     text = ("\n".join(f"{i} {i * 0.5:.3f}" for i in range(400_000))).encode()
@@ -68,6 +98,11 @@ def test_pieces_join_in_order() -> None:
     for a in arrays[1:]:
         np.testing.assert_array_equal(a, arrays[0])
     np.testing.assert_array_equal(arrays[0][::2], np.arange(400_000))
+    ints = (" ".join(str(i) for i in range(300_000))).encode()
+    for t in (1, 2, 3, 8):
+        np.testing.assert_array_equal(
+            _core.parse_numbers(ints, True, t), np.arange(300_000)
+        )
 
 
 @pytest.mark.parametrize(
@@ -107,3 +142,40 @@ def test_any_float_list(values: list[float], spaced: bool) -> None:
     got = assert_agrees(text, ints=False, threads=1)
     if values:
         assert got is not None and len(got) == len(values)
+
+
+def test_a_range_parses_as_its_slice() -> None:
+    """Sections of a file are parsed in place: text[start:stop], never a copy."""
+    rng = np.random.default_rng(11)
+    text = (" ".join(str(v) for v in rng.integers(-999, 99_999, 400_000))).encode()
+    for start, stop in [(0, len(text)), (1, 9), (3, 2_000_001), (5, 5), (17, -1)]:
+        end = len(text) if stop == -1 else stop
+        for ints in (True, False):
+            got = _core.parse_numbers(text, ints, 2, start, stop)
+            ref = _core.parse_numbers(text[start:end], ints, 2)
+            np.testing.assert_array_equal(got, ref)
+            assert got.dtype == ref.dtype
+        assert _core.count_byte(text, ord(" "), start, stop) == text[start:end].count(
+            b" "
+        )
+    for start, stop in [(2, 1), (0, len(text) + 1), (len(text) + 1, -1)]:
+        with pytest.raises(ValueError):
+            _core.parse_numbers(text, True, 1, start, stop)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_numbers_of_a_range_whatever_parses_them(monkeypatch, compiled) -> None:
+    from odt_cli.fastio import _text
+
+    if not compiled:
+        monkeypatch.setattr(_text, "_compiled_parser", lambda: None)
+    buf = b"$Nodes\n2\n1 0.5 1e3\n2 -0 7\n  \n$EndNodes\n"
+    start = buf.index(b"1 0.5")
+    stop = buf.index(b"$End")
+    np.testing.assert_array_equal(
+        _numbers(buf, np.float64, start, stop), [1, 0.5, 1e3, 2, -0.0, 7]
+    )
+    blank = buf.index(b"  \n")
+    for lo, hi in [(blank, blank + 3), (blank, blank)]:  # nothing but whitespace
+        got = _numbers(buf, np.int64, lo, hi)
+        assert got.dtype == np.int64 and got.size == 0

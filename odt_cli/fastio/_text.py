@@ -42,20 +42,27 @@ class RawMesh:
 
 
 # ------------------------------------------------------------------- helpers
-def _numbers(block: bytes, dtype: npt.DTypeLike) -> Array:
-    """Parse whitespace-separated numbers; raise on anything else.
+def _numbers(
+    buf: bytes, dtype: npt.DTypeLike, start: int = 0, stop: int | None = None
+) -> Array:
+    """Parse the whitespace-separated numbers of ``buf[start:stop]``; raise on
+    anything else.
 
-    The compiled parser gives np.fromstring's values; a token it refuses (a hex
+    The compiled parser gives np.fromstring's values, and reads the range in
+    place (a section of a large file is not copied); a token it refuses (a hex
     float, ``1.0`` among integers, ...) goes to numpy, which decides.
     """
-    if not block or block.isspace():  # np.fromstring makes one bogus number of it
-        return np.empty(0, dtype=dtype)
+    stop = len(buf) if stop is None else stop
     kind = np.dtype(dtype)
     parse = _compiled_parser()
-    if parse is not None and type(block) is bytes and kind in _PARSED:
-        values = parse(block, kind == np.int64)
+    if parse is not None and type(buf) is bytes and kind in _PARSED:
+        # all whitespace gives no numbers here, as below
+        values = parse(buf, kind == np.int64, start, stop)
         if values is not None:
             return values
+    block = buf if (start, stop) == (0, len(buf)) else buf[start:stop]
+    if not block or block.isspace():  # np.fromstring makes one bogus number of it
+        return np.empty(0, dtype=dtype)
     return np.fromstring(block, dtype=dtype, sep=" ")
 
 
@@ -63,15 +70,28 @@ _PARSED = (np.dtype(np.float64), np.dtype(np.int64))
 
 
 @functools.cache
-def _compiled_parser() -> Callable[[bytes, bool], Array | None] | None:
-    """``(text, ints) -> array | None`` of the compiled core, None if not built."""
+def _compiled_parser() -> Callable[[bytes, bool, int, int], Array | None] | None:
+    """``(text, ints, start, stop) -> array | None`` of the compiled core, None if
+    it is not built."""
     try:
         from odt_cli.engine import core
 
         parse = core.load().parse_numbers
     except Exception:  # noqa: BLE001  # any failure to load: numpy parses
         return None
-    return lambda text, ints: parse(text, ints, core.threads())
+    return lambda text, ints, start, stop: parse(
+        text, ints, core.threads(), start, stop
+    )
+
+
+def _newlines(buf: bytes, start: int, stop: int) -> int:
+    """``buf[start:stop].count(b"\\n")``, by the core in place where it is built."""
+    try:
+        from odt_cli.engine import core
+
+        return int(core.load().count_byte(buf, 10, start, stop))
+    except Exception:  # noqa: BLE001  # not built, or built without it
+        return buf[start:stop].count(b"\n")
 
 
 def _ints(values: Array) -> Array:
@@ -137,3 +157,55 @@ def _chunks(fmt: str, table: Array, rows: int = 20_000) -> Iterator[bytes]:
     for i in range(0, len(table), rows):
         part = table[i : i + rows]
         yield ((fmt * len(part)) % tuple(part.ravel().tolist())).encode()
+
+
+@functools.cache
+def _formatter() -> Any | None:
+    """The compiled core's row formatters (``csrc/format.cpp``), None if not built."""
+    try:
+        from odt_cli.engine import core
+
+        module = core.load()
+        module.int_rows_text  # noqa: B018  # an older build without them: Python
+    except Exception:  # noqa: BLE001  # any failure to load: Python formats
+        return None
+    return module
+
+
+def _int_rows(fmt: str, table: Array) -> Iterator[Any]:
+    """The text of ``table``'s rows by ``fmt``, a row of ``%d`` between literal
+    separators ending in a newline (as :func:`_chunks` gives it, 20x faster)."""
+    parts = fmt.split("%d")
+    core = _formatter()
+    if (
+        core is None
+        or len(parts) != table.shape[1] + 1
+        or parts[0]
+        or parts[-1] != "\n"
+    ):
+        yield from _chunks(fmt, table)
+        return
+    from odt_cli.engine.core import threads
+
+    table = np.ascontiguousarray(table, dtype=np.int64)
+    yield core.int_rows_text(table, parts[1:-1], threads())
+
+
+def _float_rows(values: Array, *, repr_: bool) -> Iterator[Any]:
+    """Rows ``i v...`` (``i`` from 1) of a float table as ``"%d" + " %.16e" * w``
+    (or ``" %r"`` with ``repr_``) and a newline, as :func:`_chunks` gives them."""
+    w = values.shape[1]
+    core = _formatter()
+    text = None
+    if core is not None:
+        from odt_cli.engine.core import threads
+
+        floats = np.ascontiguousarray(values, dtype=np.float64)
+        text = core.float_rows_text(1, floats, repr_, threads())
+    if text is not None:  # None: a value that is not finite; Python says it
+        yield text
+        return
+    table = np.empty((len(values), 1 + w), dtype=object)
+    table[:, 0] = np.arange(1, len(values) + 1).tolist()
+    table[:, 1:] = values
+    yield from _chunks("%d" + (" %r" if repr_ else " %.16e") * w + "\n", table)

@@ -14,9 +14,11 @@ from ._text import (
     RawBlock,
     RawMesh,
     Unsupported,
-    _chunks,
+    _float_rows,
+    _int_rows,
     _ints,
     _Lines,
+    _newlines,
     _numbers,
 )
 
@@ -147,10 +149,10 @@ class _Gmsh:
             np.array(words[1::-1], dtype=int)  # meshio's check: ValueError
         lines.skip_to_end("PhysicalNames")
 
-    def _block(self, name: str) -> bytes:
-        """The ASCII text from here to the ``$End<name>`` line."""
+    def _block(self, name: str, dtype: npt.DTypeLike) -> Array:
+        """The numbers of the ASCII text from here to the ``$End<name>`` line."""
         start = self.lines.pos
-        return self.lines.buf[start : self.lines.skip_to_end(name)]
+        return _numbers(self.lines.buf, dtype, start, self.lines.skip_to_end(name))
 
     def _nodes2(self) -> None:
         lines = self.lines
@@ -158,7 +160,7 @@ class _Gmsh:
         if n <= 0:
             raise Unsupported("no nodes")
         if self.is_ascii:
-            values = _numbers(self._block("Nodes"), np.float64)
+            values = self._block("Nodes", np.float64)
             if values.size != 4 * n:
                 raise Unsupported("node count")
             table = values.reshape(n, 4)
@@ -178,12 +180,17 @@ class _Gmsh:
         runs: list[tuple[int, int, Array, Array]] = []
         if self.is_ascii:
             start = lines.pos
-            block = lines.buf[start : lines.skip_to_end("Elements")]
-            if block.count(b"\n") != total:  # meshio reads one element per line
-                raise Unsupported("one element per line expected")
-            for code, ntags, rows in _element_runs(_numbers(block, np.int64), total):
+            stop = lines.skip_to_end("Elements")
+            if _newlines(lines.buf, start, stop) != total:  # one element a line
+                raise Unsupported("one element per line expected")  # as meshio
+            values = _numbers(lines.buf, np.int64, start, stop)
+            # one pass over all the numbers spares a range check per column
+            # (strided, 3x slower) before the int32 casts below
+            fits_int32 = _fits_int32(values)
+            for code, ntags, rows in _element_runs(values, total):
                 runs.append((code, ntags, rows[:, 3 : 3 + ntags], rows[:, 3 + ntags :]))
         else:
+            fits_int32 = True  # read as intc
             done = 0
             while done < total:
                 code, count, ntags = (int(v) for v in lines.take(np.intc, 3))
@@ -209,16 +216,22 @@ class _Gmsh:
         point_tags = np.asarray(self.point_tags, dtype=np.int32) - 1
         remap = -np.ones((np.max(point_tags) + 1,), dtype=np.int32)
         remap[point_tags] = np.arange(point_tags.shape[0])
+        # nodes numbered 1..n in order (as Gmsh writes them): remap[i] is i
+        identity = np.array_equal(point_tags, np.arange(len(point_tags)))
         for code, tag_parts, node_parts in merged:
             tags = np.vstack(tag_parts) if len(tag_parts) > 1 else tag_parts[0]
             nodes = np.vstack(node_parts) if len(node_parts) > 1 else node_parts[0]
-            nodes = _int32(nodes) - 1
-            if nodes.size and nodes.max() >= len(remap):
+            nodes = _int32(nodes, checked=fits_int32)  # a new array
+            lo, hi = (int(nodes.min()), int(nodes.max())) if nodes.size else (1, 0)
+            if hi - 1 >= len(remap):
                 raise Unsupported("node index past the last node")  # IndexError
-            self.blocks.append((GMSH_TYPES[code][0], remap[nodes]))
+            nodes -= 1
+            if not (identity and lo >= 1):  # (a node 0 is remap[-1], as meshio's)
+                nodes = remap[nodes]  # else remap[i] is i: no gather
+            self.blocks.append((GMSH_TYPES[code][0], nodes))
             for k in range(tags.shape[1]):
                 self.tags.setdefault(_GMSH_TAGS[k], []).append(
-                    np.array(_int32(tags[:, k]), dtype=np.intc)
+                    _int32(tags[:, k], checked=fits_int32)  # intc is int32
                 )
 
     def _entities(self) -> None:
@@ -314,7 +327,7 @@ class _Gmsh:
         integer_tags = [int(lines.text()) for _ in range(int(lines.text()))]
         n_components, n_items = integer_tags[1], integer_tags[2]
         if self.is_ascii:
-            values = _numbers(self._block(name), np.float64)
+            values = self._block(name, np.float64)
             if values.size != n_items * (1 + n_components):
                 raise Unsupported("data count")
             data = values.reshape(n_items, 1 + n_components)[:, 1:]
@@ -335,7 +348,7 @@ class _Gmsh:
         """A reader of a v4 section: binary items, or ASCII numbers in order."""
         if not self.is_ascii:
             return _Reader(self.lines, name)
-        tokens = _numbers(self._block(name), np.int64 if ints else np.float64)
+        tokens = self._block(name, np.int64 if ints else np.float64)
         return _Reader(None, name, tokens, ints=ints)
 
     def _mesh(self) -> RawMesh:
@@ -411,12 +424,17 @@ class _Reader:
             raise Unsupported(f"extra data in ${self.name}")
 
 
-def _int32(values: Array) -> Array:
-    """Cast to int32 as meshio's ``np.array(..., dtype="i")`` (it fails on overflow)."""
-    info = np.iinfo(np.int32)
-    if values.size and (values.min() < info.min or values.max() > info.max):
+def _int32(values: Array, *, checked: bool = False) -> Array:
+    """Cast to int32 as meshio's ``np.array(..., dtype="i")`` (it fails on overflow),
+    always into a new array; ``checked``: the values are known to fit."""
+    if not checked and not _fits_int32(values):
         raise Unsupported("integer out of int32 range")
     return values.astype(np.int32)
+
+
+def _fits_int32(values: Array) -> bool:
+    info = np.iinfo(np.int32)
+    return not values.size or (values.min() >= info.min and values.max() <= info.max)
 
 
 def _element_runs(values: Array, total: int) -> list[tuple[int, int, Array]]:
@@ -518,22 +536,24 @@ def write_gmsh22(
     with open(path, "wb") as fh:
         fh.write(b"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n")
         fh.write(f"$Nodes\n{len(points)}\n".encode())
-        # ids as floats: "%d" prints them as integers, exactly below 2**53
-        table = np.column_stack([np.arange(1, len(points) + 1), points])
-        for chunk in _chunks("%d %.16e %.16e %.16e\n", table.astype(np.float64)):
+        for chunk in _float_rows(points.astype(np.float64, copy=False), repr_=False):
             fh.write(chunk)
         fh.write(b"$EndNodes\n$Elements\n")
         fh.write(f"{sum(len(b) for _, b, _ in blocks)}\n".encode())
         first = 1
         for code, block, fcd in blocks:
             ntags, n_nodes = fcd.shape[1], block.shape[1]
-            row = f"%d {code} {ntags} " + " ".join(["%d"] * ntags) + " "
+            # meshio's row: f"%d {code} {ntags} " + tags + " " + nodes, with
+            # the type and tag count as columns of their own
+            row = "%d %d %d " + " ".join(["%d"] * ntags) + " "
             row += " ".join(["%d"] * n_nodes) + "\n"
-            table = np.empty((len(block), 1 + ntags + n_nodes), dtype=np.int64)
+            table = np.empty((len(block), 3 + ntags + n_nodes), dtype=np.int64)
             table[:, 0] = np.arange(first, first + len(block))
-            table[:, 1 : 1 + ntags] = fcd
-            table[:, 1 + ntags :] = block + np.array(1, dtype=block.dtype)
-            for chunk in _chunks(row, table):
+            table[:, 1] = code
+            table[:, 2] = ntags
+            table[:, 3 : 3 + ntags] = fcd
+            table[:, 3 + ntags :] = block + np.array(1, dtype=block.dtype)
+            for chunk in _int_rows(row, table):
                 fh.write(chunk)
             first += len(block)
         fh.write(b"$EndElements\n")
@@ -542,9 +562,8 @@ def write_gmsh22(
             fh.write(
                 f'${section}\n1\n"{name}"\n1\n0.0\n3\n0\n{n_comp}\n{len(values)}\n'.encode()
             )
-            table = np.empty((len(values), 1 + n_comp), dtype=object)
-            table[:, 0] = np.arange(1, len(values) + 1).tolist()
-            table[:, 1:] = values.reshape(len(values), n_comp)
-            for chunk in _chunks("%d" + " %r" * n_comp + "\n", table):
+            # Python floats (checked above): float64 holds each exactly
+            floats = values.reshape(len(values), n_comp).astype(np.float64)
+            for chunk in _float_rows(floats, repr_=True):
                 fh.write(chunk)
             fh.write(f"$End{section}\n".encode())
