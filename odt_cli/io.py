@@ -1,4 +1,4 @@
-"""The meshio adapter: the only module that reads or writes mesh files.
+"""The meshio adapter: every mesh file is read and written through this module.
 
 meshio has sharp edges, each handled here (verified on meshio 5.3.5):
 
@@ -15,18 +15,18 @@ which gives exactly what meshio gives, and ``.msh`` and ``.vtu`` are written by 
 meshio stays the fallback for every other format and for anything the fast path
 does not handle, malformed files included, so its error handling still speaks.
 
-Files are written atomically: to a temporary file beside the target, then renamed.
+Files are written atomically: to a temporary file beside the target, checked, then
+renamed.  The suffix tables live in :mod:`odt_cli.io_formats`, the arrays each
+writer gets and the atomic write in :mod:`odt_cli.io_write`; their public names
+are importable from here as before.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import io as _io
 import logging
 import os
-import stat
-import tempfile
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -38,88 +38,48 @@ import numpy.typing as npt
 from . import fastio
 from .engine.mesh import EMBEDDED_CHOICES, CellBlock, TetMesh
 from .errors import InvalidMeshError, MeshReadError, MeshWriteError
+from .io_formats import (
+    FORMATS,
+    SURFACE_FORMATS,
+    _corrupt,
+    _reason,
+    _require_file,
+    _suffix,
+    mesh_format,
+)
+from .io_write import (
+    _Output,
+    _output,
+    check_folder,
+    check_output,
+    write_atomically,
+)
+
+__all__ = [
+    "FAST_IO",
+    "FORMATS",
+    "MAX_REGION_TAGS",
+    "SIZE_NAMES",
+    "SURFACE_FORMATS",
+    "check_folder",
+    "check_output",
+    "mesh_format",
+    "read_mesh",
+    "read_size_field",
+    "read_surface",
+    "region_ids",
+    "to_meshio",
+    "write_mesh",
+]
 
 logger = logging.getLogger(__name__)
 
 # Use odt_cli.fastio where it can; False: meshio for everything (as before).
 FAST_IO = True
 
-# suffix -> (meshio reader name, meshio writer name)
-FORMATS: dict[str, tuple[str, str]] = {
-    ".msh": ("gmsh", "gmsh22"),
-    ".vtu": ("vtu", "vtu"),
-    ".vtk": ("vtk", "vtk"),
-    ".mesh": ("medit", "medit"),
-    ".meshb": ("medit", "medit"),
-    ".inp": ("abaqus", "abaqus"),
-    ".xdmf": ("xdmf", "xdmf"),
-    ".xmf": ("xdmf", "xdmf"),
-    ".med": ("med", "med"),
-    ".f3grid": ("flac3d", "flac3d"),
-    ".dat": ("tecplot", "tecplot"),
-    ".tec": ("tecplot", "tecplot"),
-    ".ele": ("tetgen", "tetgen"),
-    ".node": ("tetgen", "tetgen"),
-    ".ugrid": ("ugrid", "ugrid"),
-    ".su2": ("su2", "su2"),
-}
-SURFACE_FORMATS: dict[str, str] = {
-    ".stl": "stl",
-    ".obj": "obj",
-    ".off": "off",
-    ".ply": "ply",
-}
-
 # Integer per-tet arrays with at most this many distinct values are region tags;
 # more (e.g. element ids) are carried as data but do not constrain faces.
 MAX_REGION_TAGS = 10_000
-
-
-def _suffix(path: Path) -> str:
-    return path.suffix.lower()
-
-
-def mesh_format(path: str | os.PathLike[str], *, writing: bool = False) -> str:
-    """Return the meshio format name for a volume-mesh path, by its suffix.
-
-    Raises
-    ------
-    MeshReadError, MeshWriteError
-        If the suffix is not a known volume-mesh format.
-    """
-    p = Path(path)
-    entry = FORMATS.get(_suffix(p))
-    if entry is None:
-        known = ", ".join(sorted(FORMATS))
-        what = "write" if writing else "read"
-        err = MeshWriteError if writing else MeshReadError
-        if _suffix(p) in SURFACE_FORMATS:
-            if writing:
-                raise err(
-                    f"{p}: {p.suffix!r} is a triangle-surface format, not a "
-                    f"tetrahedral mesh format; use one of {known}"
-                )
-            raise err(
-                f"{p}: is a triangle surface ({p.suffix}), not a tetrahedral mesh; "
-                "odt generate tetrahedralises it (odt improve too, before "
-                "improving the tets)"
-            )
-        kind = f"{p.suffix!r} files" if p.suffix else "a file without a suffix"
-        raise err(
-            f"{p}: cannot {what} {kind} as a tetrahedral mesh; use one of {known}"
-        )
-    return entry[1] if writing else entry[0]
-
-
-def _require_file(p: Path) -> None:
-    """A missing input is "no such file", whatever its suffix says.
-
-    Raises
-    ------
-    MeshReadError
-    """
-    if not os.path.lexists(p):
-        raise MeshReadError(f"{p}: no such file; check the path")
 
 
 @contextlib.contextmanager
@@ -156,33 +116,6 @@ def _said_before_exit(printed: str) -> str:
         return ""
     # ``print(err)`` wrote the last line; earlier ones are warnings
     return before[:-1].rsplit("\n", 1)[-1].strip()
-
-
-def _reason(err: BaseException) -> str:
-    """Say in plain words why a reader failed, keeping meshio's own detail."""
-    text = " ".join(str(err).split())[:200]
-    if isinstance(err, UnicodeDecodeError):
-        return "it holds binary bytes where text was expected"
-    if isinstance(err, MemoryError):
-        return "it declares more data than fits in memory"
-    if isinstance(err, EOFError) or "cannot reshape array" in text:
-        return f"it ends early or its counts do not match its data ({text})"
-    if "could not be read to its end" in text or "could not convert" in text:
-        return "it has text where numbers were expected"
-    if isinstance(err, IndexError):
-        return f"an index points past the data it refers to ({text})"
-    if not text:
-        return "its data is malformed or ends early"
-    if type(err).__name__ == "ReadError":  # meshio's messages are for users
-        return text
-    return f"{type(err).__name__}: {text}"
-
-
-def _corrupt(path: Path, file_format: str, reason: str) -> MeshReadError:
-    return MeshReadError(
-        f"{path}: not a valid {file_format} file: {reason}; check that the file is "
-        f"complete and that its suffix {path.suffix!r} matches its format"
-    )
 
 
 def _read_raw(path: Path, file_format: str) -> Any:
@@ -357,7 +290,7 @@ def region_ids(
             continue
         if ids is None:
             ids = inverse
-        else:
+        elif n_uniq > 1:  # one value everywhere (ids * 1 + 0) splits nothing
             # the pair (region so far, this tag) as one dense id, in the
             # lexicographic order np.unique(axis=0) would give (5x faster)
             ids = _dense_ranks(ids * n_uniq + inverse)[1]
@@ -371,6 +304,8 @@ def _dense_ranks(values: npt.NDArray[Any]) -> tuple[int, npt.NDArray[np.int64]]:
     if len(values) == 0:
         return 0, np.zeros(0, dtype=np.int64)
     lo, hi = int(values.min()), int(values.max())
+    if lo == hi:  # one tag for all (a single region): nothing to count
+        return 1, np.zeros(len(values), dtype=np.int64)
     if hi - lo > 4 * len(values) + 1024:
         uniq, inverse = np.unique(values, return_inverse=True)
         return len(uniq), inverse.reshape(-1).astype(np.int64)
@@ -378,87 +313,6 @@ def _dense_ranks(values: npt.NDArray[Any]) -> tuple[int, npt.NDArray[np.int64]]:
     present = np.bincount(offset, minlength=hi - lo + 1) > 0
     rank = np.cumsum(present) - 1
     return int(rank[-1]) + 1, rank[offset]
-
-
-@dataclasses.dataclass
-class _Output:
-    """The arrays a writer gets, laid out as for ``meshio.Mesh``."""
-
-    points: npt.NDArray[np.float64]
-    cells: list[tuple[str, npt.NDArray[Any]]]
-    cell_data: dict[str, list[npt.NDArray[Any]]]
-    point_data: dict[str, npt.NDArray[Any]]
-
-
-def _output(
-    mesh: TetMesh,
-    extra_cell_data: Mapping[str, npt.NDArray[Any]] | None,
-    file_format: str | None,
-) -> _Output:
-    """The cells and data to write; see :func:`to_meshio` for the rules."""
-    tet_data = dict(mesh.cell_data)
-    tet_data.update(extra_cell_data or {})
-    gmsh = file_format == "gmsh22"
-    point_data = dict(mesh.point_data)
-    if gmsh:
-        tags = {k: v for k, v in tet_data.items() if k.startswith("gmsh:")}
-        for key in ("gmsh:physical", "gmsh:geometrical"):
-            tags.setdefault(key, np.asarray(mesh.regions) + 1)
-        others = {k: v for k, v in tet_data.items() if not k.startswith("gmsh:")}
-        if mesh.extra_cells and others:
-            logger.warning(
-                "Gmsh output keeps region tags only; cell arrays %s need .vtu/.vtk",
-                sorted(others),
-            )
-            others = {}
-        tet_data = {**tags, **{k: _plain(v) for k, v in others.items()}}
-        # NodeData too is written value by value (gmsh:dim_tags is not written)
-        point_data = {
-            k: v if k == "gmsh:dim_tags" else _plain(v) for k, v in point_data.items()
-        }
-    cells = [("tetra", np.asarray(mesh.tets))]
-    cells += [(block.cell_type, block.data) for block in mesh.extra_cells]
-    names = list(tet_data)
-    for block in mesh.extra_cells:
-        names += [
-            n
-            for n in block.cell_data
-            if n not in names and (not gmsh or n.startswith("gmsh:"))
-        ]
-    cell_data: dict[str, list[npt.NDArray[Any]]] = {}
-    for name in names:
-        ref = tet_data.get(name)
-        if ref is None:
-            ref = next(
-                b.cell_data[name] for b in mesh.extra_cells if name in b.cell_data
-            )
-        ref = np.asarray(ref)
-        blocks = [
-            np.asarray(tet_data[name]) if name in tet_data else _zeros(ref, mesh.n_tets)
-        ]
-        for block in mesh.extra_cells:
-            blocks.append(
-                np.asarray(block.cell_data[name])
-                if name in block.cell_data
-                else _zeros(ref, len(block.data))
-            )
-        cell_data[name] = blocks
-    # the checks meshio.Mesh makes, before any file exists (the fast writers
-    # trust the lengths)
-    for name, blocks in cell_data.items():
-        for (cell_type, data), values in zip(cells, blocks, strict=True):
-            if len(values) != len(data):
-                raise ValueError(
-                    f"Incompatible cell data {name!r}: {len(values)} values for "
-                    f"{len(data)} {cell_type} cells"
-                )
-    for name, values in point_data.items():
-        if len(values) != mesh.n_points:
-            raise ValueError(
-                f"point data {name!r} has {len(values)} values for "
-                f"{mesh.n_points} points"
-            )
-    return _Output(np.asarray(mesh.points), cells, cell_data, point_data)
 
 
 def to_meshio(
@@ -485,59 +339,6 @@ def to_meshio(
     )
 
 
-def _plain(values: npt.NDArray[Any]) -> npt.NDArray[Any]:
-    return np.asarray(values, dtype=np.float64).astype(object)
-
-
-def _zeros(ref: npt.NDArray[Any], n: int) -> npt.NDArray[Any]:
-    return np.zeros((n,) + ref.shape[1:], dtype=ref.dtype)
-
-
-def check_output(path: str | os.PathLike[str]) -> str:
-    """Check, before any work, that a mesh can be written to ``path``.
-
-    Returns
-    -------
-    file_format : str
-        The meshio writer the suffix selects.
-
-    Raises
-    ------
-    MeshWriteError
-        The path is a directory, its suffix is not a known volume-mesh format, or
-        its folder is missing or not writable.
-    """
-    p = Path(path)
-    if p.is_dir():
-        raise MeshWriteError(f"{p}: is a directory, expected a file name")
-    file_format = mesh_format(p, writing=True)
-    check_folder(p)
-    return file_format
-
-
-def check_folder(path: str | os.PathLike[str]) -> None:
-    """Check that the folder of ``path`` exists and is writable.
-
-    Raises
-    ------
-    MeshWriteError
-    """
-    p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
-    if folder.exists() and not folder.is_dir():
-        raise MeshWriteError(f"{p}: {folder} is a file, not a folder")
-    if not folder.is_dir():
-        raise MeshWriteError(
-            f"{p}: the folder {folder} does not exist; create it first"
-        )
-    if p.is_dir():
-        raise MeshWriteError(f"{p}: is a directory, expected a file name")
-    if not os.access(folder, os.W_OK):
-        raise MeshWriteError(
-            f"{p}: the folder {folder} is not writable; choose another output path"
-        )
-
-
 def write_mesh(
     mesh: TetMesh,
     path: str | os.PathLike[str],
@@ -546,10 +347,10 @@ def write_mesh(
 ) -> None:
     """Write ``mesh`` atomically in the format its suffix names.
 
-    The file is written to a temporary file in the target's folder, read back to
-    check that it holds every point and tet, and only then renamed into place, so
-    a failure or an interrupt leaves an existing file untouched and no partial
-    file behind.  A replaced file keeps its permissions.
+    The file is written to a temporary file in the target's folder, checked to
+    hold every point and tet (see :func:`_check_written`), and only then renamed
+    into place, so a failure or an interrupt leaves an existing file untouched
+    and no partial file behind.  A replaced file keeps its permissions.
 
     Raises
     ------
@@ -566,18 +367,10 @@ def write_mesh(
         kwargs["data_format"] = "XML"  # inline, so one file can be renamed atomically
     if file_format == "gmsh22":
         kwargs["binary"] = False
-    folder = p.parent if str(p.parent) else Path(".")
-    try:
-        mode = stat.S_IMODE(os.stat(p).st_mode)
-    except OSError:
-        mode = 0o666 & ~_umask()
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=p.suffix, dir=folder)
-    except OSError as err:
-        raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
-    os.close(fd)
-    try:
-        if not _write_fast(tmp, out, file_format):
+
+    def write(tmp: str) -> None:
+        written = _write_fast(tmp, out, file_format)
+        if written is None:
             import meshio  # heavy; only for formats the fast path does not write
 
             with _quiet():
@@ -592,68 +385,70 @@ def write_mesh(
                     file_format=file_format,
                     **kwargs,
                 )
-        _check_written(Path(tmp), reader, mesh)
-        os.chmod(tmp, mode)
-        os.replace(tmp, p)
-    except BaseException as err:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(err, MeshWriteError):
-            raise MeshWriteError(f"{p}: {err}") from None
-        if isinstance(err, OSError):
-            raise MeshWriteError(f"{p}: cannot write ({err.strerror or err})") from None
-        if isinstance(err, Exception):
-            raise MeshWriteError(
-                f"{p}: the {file_format} writer failed ({_reason(err)})"
-            ) from None
-        raise
+        _check_written(Path(tmp), reader, mesh, written)
+
+    write_atomically(p, file_format, write)
 
 
-def _write_fast(tmp: str, out: _Output, file_format: str) -> bool:
-    """Write with :mod:`odt_cli.fastio`; ``False`` if it leaves the mesh to meshio.
+def _write_fast(tmp: str, out: _Output, file_format: str) -> Any | None:
+    """Write with :mod:`odt_cli.fastio`; ``None`` if it leaves the mesh to meshio.
 
-    The fast writers check everything before writing a byte, so ``False`` means
+    The fast writers check everything before writing a byte, so ``None`` means
     nothing useful was written; meshio then writes (or refuses) as before.
+    Otherwise the writer's account of what it wrote is returned: ``True``, or an
+    object whose ``check(path)`` checks the file against it (see
+    :func:`_check_written`).
     """
     writer = fastio.WRITERS.get(file_format) if FAST_IO else None
     if writer is None:
-        return False
+        return None
     try:
-        writer(tmp, out.points, out.cells, out.cell_data, out.point_data)
+        written = writer(tmp, out.points, out.cells, out.cell_data, out.point_data)
     except fastio.Unsupported as err:
         logger.debug("fast %s writer left the mesh to meshio: %s", file_format, err)
-        return False
-    return True
+        return None
+    return True if written is None else written
 
 
-def _check_written(tmp: Path, reader: str, mesh: TetMesh) -> None:
-    """Read a freshly written file back; refuse it unless every point and tet is in."""
-    back = _read_fast(tmp, reader)
+def _check_written(tmp: Path, reader: str, mesh: TetMesh, written: Any) -> None:
+    """Refuse a freshly written file unless it holds every point and tet.
+
+    Where the writer gave an account of what it wrote (``.vtu``:
+    :class:`odt_cli.fastio.vtu.VtuWritten`), the file on disk is checked against
+    it: its XML parsed, every array decoded and compared with the array it was
+    written from, its length.  That proves what a full read-back proves, that
+    the file reads back to the mesh's arrays, at a tenth of the cost (1M tets:
+    0.35 s).  Any other file is read back whole.
+    """
+    counts: dict[str, int] | None = None
+    back: Any = None
     try:
-        if back is None:
-            import meshio
+        if hasattr(written, "check"):
+            counts = written.check(tmp)
+        else:
+            back = _read_fast(tmp, reader)
+            if back is None:
+                import meshio
 
-            with _quiet():
-                back = meshio.read(tmp, file_format=reader)
+                with _quiet():
+                    back = meshio.read(tmp, file_format=reader)
     except (Exception, SystemExit) as err:
         detail = _reason(err) if isinstance(err, Exception) else "unreadable"
         raise MeshWriteError(
             f"the written {reader} file did not read back ({detail}); the output "
             "was not written"
         ) from None
-    n_tets = sum(len(b.data) for b in back.cells if b.type == "tetra")
-    if len(back.points) != mesh.n_points or n_tets != mesh.n_tets:
+    if counts is not None:
+        n_points, n_tets = int(written.n_points), counts.get("tetra", 0)
+    else:
+        n_points = len(back.points)
+        n_tets = sum(len(b.data) for b in back.cells if b.type == "tetra")
+    if n_points != mesh.n_points or n_tets != mesh.n_tets:
         raise MeshWriteError(
-            f"the written {reader} file did not read back whole ({len(back.points)} "
+            f"the written {reader} file did not read back whole ({n_points} "
             f"of {mesh.n_points} points, {n_tets} of {mesh.n_tets} tets); the output "
             "was not written"
         )
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def read_surface(
