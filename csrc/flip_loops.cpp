@@ -554,7 +554,9 @@ index_t compact_remap(const FlipMesh& m, Store<index_t>& remap, int threads) {
       0, n_blocks, threads,
       [&](index_t b) {
         index_t c = 0;
-        for (index_t i = b * BLOCK; i < std::min(n, (b + 1) * BLOCK); ++i) c += m.alive[i];
+        for (index_t i = b * BLOCK; i < std::min(n, (b + 1) * BLOCK); ++i) {
+          c += m.alive[i];
+        }
         first[b + 1] = c;
       },
       1);

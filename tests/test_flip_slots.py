@@ -62,7 +62,9 @@ def test_more_points_than_slots_hold_is_refused(tmp_path) -> None:
     (a sparse file, so nothing is allocated)."""
     n = 1 << 31
     try:
-        points = np.memmap(tmp_path / "p.bin", dtype=np.float64, mode="w+", shape=(n, 3))
+        points = np.memmap(
+            tmp_path / "p.bin", dtype=np.float64, mode="w+", shape=(n, 3)
+        )
     except OSError as exc:  # no sparse files here
         pytest.skip(f"cannot map a sparse file: {exc}")
     tets = np.array([[0, 1, 2, 3]])
