@@ -44,6 +44,23 @@ struct CornerBlock {
   }
 };
 
+// f(block, first) for each block of kBlock tets from first, gathered, on all
+// threads (the blocks are fixed, so whatever f sums per block does not depend
+// on the thread count).
+template <typename F>
+void for_each_block(Points points, Tets tets, int threads, F&& f) {
+  const index_t blocks = (tets.n + kBlock - 1) / kBlock;
+  parallel_for(
+      0, blocks, threads,
+      [&](index_t blk) {
+        thread_local CornerBlock b;
+        const index_t first = blk * kBlock;
+        b.gather(points, tets, first, std::min(kBlock, tets.n - first));
+        f(static_cast<const CornerBlock&>(b), first);
+      },
+      16);
+}
+
 // out[i] = corner_quality(metric, corners of tet i) for the radius ratio, the
 // min sine and their minimum, lane by lane the same bits (the mean ratio's
 // cbrt is a library call: the caller keeps a plain loop for it).
@@ -54,13 +71,7 @@ __attribute__((always_inline)) inline void block_loop(const CornerBlock& b, doub
     const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
     const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
     const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
-    if constexpr (Metric == RADIUS_RATIO) {
-      out[i] = signed_rho(p0, p1, p2, p3);
-    } else if constexpr (Metric == DIHEDRAL) {
-      out[i] = corner_min_sine(p0, p1, p2, p3);
-    } else {
-      out[i] = std::min(corner_min_sine(p0, p1, p2, p3), signed_rho(p0, p1, p2, p3));
-    }
+    out[i] = lane_quality<Metric>(p0, p1, p2, p3);
   }
 }
 
@@ -86,16 +97,9 @@ void tet_qualities(Points points, Tets tets, int metric, Vec<double> out, int th
     });
     return;
   }
-  const index_t blocks = (tets.n + kBlock - 1) / kBlock;
-  parallel_for(
-      0, blocks, threads,
-      [&](index_t b) {
-        thread_local CornerBlock block;
-        const index_t first = b * kBlock;
-        block.gather(points, tets, first, std::min(kBlock, tets.n - first));
-        block_qualities(block, metric, out.data + first);
-      },
-      16);
+  for_each_block(points, tets, threads, [&](const CornerBlock& b, index_t first) {
+    block_qualities(b, metric, out.data + first);
+  });
 }
 
 // The k-th kept tet is the k-th survived input tet: per block of 8192 output
@@ -193,18 +197,13 @@ void inverted_and_flat(Points points, Tets tets, std::int64_t& inverted,
   const index_t blocks = (tets.n + kBlock - 1) / kBlock;
   std::vector<std::int64_t> inv(static_cast<std::size_t>(blocks), 0);
   std::vector<std::int64_t> fl(static_cast<std::size_t>(blocks), 0);
-  parallel_for(
-      0, blocks, threads,
-      [&](index_t blk) {
-        thread_local CornerBlock b;
-        const index_t first = blk * kBlock;
-        b.gather(points, tets, first, std::min(kBlock, tets.n - first));
-        double ni, nf;
-        flat_counts(b, ni, nf);
-        inv[static_cast<std::size_t>(blk)] = static_cast<std::int64_t>(ni);
-        fl[static_cast<std::size_t>(blk)] = static_cast<std::int64_t>(nf);
-      },
-      16);
+  for_each_block(points, tets, threads, [&](const CornerBlock& b, index_t first) {
+    double ni, nf;
+    flat_counts(b, ni, nf);
+    const auto blk = static_cast<std::size_t>(first / kBlock);
+    inv[blk] = static_cast<std::int64_t>(ni);
+    fl[blk] = static_cast<std::int64_t>(nf);
+  });
   inverted = 0;
   flat = 0;
   for (index_t b = 0; b < blocks; ++b) {
@@ -313,32 +312,25 @@ void tet_measures(Points points, Tets tets, double* out, int threads) {
   // as quality.dihedral_angles (accurate near 0 and pi); only the smallest and
   // largest are needed, so the six are ranked first by a pseudo-angle and
   // atan2 runs on the few that can be extreme (measure_lanes, extremes_of)
-  const index_t blocks = (tets.n + kBlock - 1) / kBlock;
-  parallel_for(
-      0, blocks, threads,
-      [&](index_t blk) {
-        thread_local CornerBlock b;
-        thread_local MeasureLanes m;
-        const index_t first = blk * kBlock;
-        b.gather(points, tets, first, std::min(kBlock, tets.n - first));
-        measure_lanes(b, m);
-        for (index_t i = 0; i < b.n; ++i) {
-          double lo, hi;
-          extremes_of(m, i, lo, hi);
-          const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
-          const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
-          const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
-          const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
-          double* row = out + MEASURE_COLUMNS * (first + i);
-          row[0] = m.vol6[i];
-          row[1] = std::max(m.rho[i], 0.0);
-          row[2] = lo;
-          row[3] = hi;
-          row[4] = std::fabs(corner_mean_ratio(p0, p1, p2, p3));
-          row[5] = m.energy[i];
-        }
-      },
-      16);
+  for_each_block(points, tets, threads, [&](const CornerBlock& b, index_t first) {
+    thread_local MeasureLanes m;
+    measure_lanes(b, m);
+    for (index_t i = 0; i < b.n; ++i) {
+      double lo, hi;
+      extremes_of(m, i, lo, hi);
+      const double p0[3] = {b.p[0][i], b.p[1][i], b.p[2][i]};
+      const double p1[3] = {b.p[3][i], b.p[4][i], b.p[5][i]};
+      const double p2[3] = {b.p[6][i], b.p[7][i], b.p[8][i]};
+      const double p3[3] = {b.p[9][i], b.p[10][i], b.p[11][i]};
+      double* row = out + MEASURE_COLUMNS * (first + i);
+      row[0] = m.vol6[i];
+      row[1] = std::max(m.rho[i], 0.0);
+      row[2] = lo;
+      row[3] = hi;
+      row[4] = std::fabs(corner_mean_ratio(p0, p1, p2, p3));
+      row[5] = m.energy[i];
+    }
+  });
 }
 
 double best_apex_radius_ratio(const double* pa, const double* pb, const double* pc) {

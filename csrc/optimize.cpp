@@ -82,13 +82,7 @@ __attribute__((always_inline)) inline void star_loop(const double* x, index_t n,
                           w == 2.0 ? x2 : q[8]};
     const double p3[3] = {w == 3.0 ? x0 : q[9], w == 3.0 ? x1 : q[10],
                           w == 3.0 ? x2 : q[11]};
-    if constexpr (Metric == RADIUS_RATIO) {
-      qual[j] = signed_rho(p0, p1, p2, p3);
-    } else if constexpr (Metric == DIHEDRAL) {
-      qual[j] = corner_min_sine(p0, p1, p2, p3);
-    } else {
-      qual[j] = std::min(corner_min_sine(p0, p1, p2, p3), signed_rho(p0, p1, p2, p3));
-    }
+    qual[j] = lane_quality<Metric>(p0, p1, p2, p3);
   }
 }
 

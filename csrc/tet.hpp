@@ -222,6 +222,24 @@ inline double corner_quality(int metric, const double* p0, const double* p1,
   return signed_rho(p0, p1, p2, p3);
 }
 
+// corner_quality for a metric fixed at compile time, for the lane loops
+// (lanes.hpp): the radius ratio, the min sine or the worse of the two (the
+// mean ratio's cbrt is a library call, which such a loop cannot take).
+template <int Metric>
+__attribute__((always_inline)) inline double lane_quality(const double* p0,
+                                                          const double* p1,
+                                                          const double* p2,
+                                                          const double* p3) {
+  static_assert(Metric != MEAN_RATIO, "the mean ratio takes a plain loop");
+  if constexpr (Metric == RADIUS_RATIO) {
+    return signed_rho(p0, p1, p2, p3);
+  } else if constexpr (Metric == DIHEDRAL) {
+    return corner_min_sine(p0, p1, p2, p3);
+  } else {
+    return std::min(corner_min_sine(p0, p1, p2, p3), signed_rho(p0, p1, p2, p3));
+  }
+}
+
 // Radius ratio of (x, pa, pb, pc) and, into grad, its gradient in x.
 // With a, b, c the edges from x, D = a . (b x c) and the far face's doubled
 // normal G = (b - a) x (c - a): dD/dx = -G; the circumcentre offset is

@@ -12,30 +12,21 @@ encoding.
 from __future__ import annotations
 
 import base64
-import functools
 from io import BufferedReader
 from typing import IO, Any
 
 import numpy as np
 
-from ._text import Array
+from ._text import Array, core_with
 
 # bytes encoded at a time: a multiple of 3, so the pieces' texts join without
 # padding into the text of the whole (4 MB of text)
 PIECE = 3 << 20
 
 
-@functools.cache
 def _core() -> Any | None:
     """The compiled core module, None if it is not built (the stdlib encodes)."""
-    try:
-        from odt_cli.engine import core
-
-        module = core.load()
-        module.b64encode_into  # noqa: B018  # an older build without it: stdlib
-    except Exception:  # noqa: BLE001  # any failure to load: the stdlib
-        return None
-    return module
+    return core_with("b64encode_into")
 
 
 def _threads() -> int:

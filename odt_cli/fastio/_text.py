@@ -160,16 +160,22 @@ def _chunks(fmt: str, table: Array, rows: int = 20_000) -> Iterator[bytes]:
 
 
 @functools.cache
-def _formatter() -> Any | None:
-    """The compiled core's row formatters (``csrc/format.cpp``), None if not built."""
+def core_with(name: str) -> Any | None:
+    """The compiled core if it is built and has ``name``, else None: the caller
+    then does the work in Python (an older build may lack a newer kernel)."""
     try:
         from odt_cli.engine import core
 
         module = core.load()
-        module.int_rows_text  # noqa: B018  # an older build without them: Python
-    except Exception:  # noqa: BLE001  # any failure to load: Python formats
+        getattr(module, name)
+    except Exception:  # noqa: BLE001  # any failure to load: Python does it
         return None
     return module
+
+
+def _formatter() -> Any | None:
+    """The compiled core's row formatters (``csrc/format.cpp``), None if not built."""
+    return core_with("int_rows_text")
 
 
 def _int_rows(fmt: str, table: Array) -> Iterator[Any]:
