@@ -166,7 +166,7 @@ void rho_gradients(const double* x, const LinkCoords& L, index_t n, double* __re
 ODT_LANES
 void sine_verdicts(const double* x, const LinkCoords& L, index_t n, double g,
                    double* __restrict verdict) {
-  const double t = g * g * (8.0 / 9.0);
+  const double t = sine_squares_limit(g);
   const double* __restrict far2 = L.far2;
   const double* __restrict bc2 = L.bc2;
   const double* __restrict ac2 = L.ac2;
@@ -176,20 +176,11 @@ void sine_verdicts(const double* x, const LinkCoords& L, index_t n, double g,
     const double b[3] = {L.c[3][j], L.c[4][j], L.c[5][j]};
     const double c[3] = {L.c[6][j], L.c[7][j], L.c[8][j]};
     const double vol6 = corner_volume6(x, a, b, c);
-    const double a0 = far2[j];
-    const double a1 = doubled_area2(x, b, c);
-    const double a2 = doubled_area2(x, a, c);
-    const double a3 = doubled_area2(x, a, b);
-    const double v2 = vol6 * vol6;
-    // & and |, not && and ||: every lane evaluates all (no branch to vectorise)
-    const bool flat = (a0 <= 0.0) | (a1 <= 0.0) | (a2 <= 0.0) | (a3 <= 0.0);
-    const bool at_least = (v2 * bc2[j] >= t * (a0 * a1)) &
-                          (v2 * ac2[j] >= t * (a0 * a2)) &
-                          (v2 * ab2[j] >= t * (a0 * a3)) &
-                          (v2 * edge_length2(x, c) >= t * (a1 * a2)) &
-                          (v2 * edge_length2(x, b) >= t * (a1 * a3)) &
-                          (v2 * edge_length2(x, a) >= t * (a2 * a3));
-    verdict[j] = !(vol6 > 0.0) ? 2.0 : (!flat & at_least ? 1.0 : 0.0);
+    const bool at_least = sine_squares_at_least(
+        vol6, t, far2[j], doubled_area2(x, b, c), doubled_area2(x, a, c),
+        doubled_area2(x, a, b), bc2[j], ac2[j], ab2[j], edge_length2(x, c),
+        edge_length2(x, b), edge_length2(x, a));
+    verdict[j] = !(vol6 > 0.0) ? 2.0 : (at_least ? 1.0 : 0.0);
   }
 }
 

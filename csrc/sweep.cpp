@@ -44,9 +44,11 @@ struct Scratch {
   std::vector<double> rho;
   std::vector<double> buf;
   index_t n = 0;
-  // c[0..9): a, b, c by component; t: per lane figures
+  // c[0..9): a, b, c by component; t: per lane figures (formula (5)'s four
+  // terms, or the legality flag and the radius ratio)
+  static constexpr int kTerms = 4;
   double* c[9];
-  double* t[10];
+  double* t[kTerms];
 };
 
 // Fill s.link[0..n) for vertex v and gather its coordinates; n = star size.
@@ -55,12 +57,12 @@ void gather_link(Points points, Tets tets, Vec<const index_t> indptr,
   const index_t start = indptr[v], n = indptr[v + 1] - start;
   s.n = n;
   if (static_cast<index_t>(s.link.size()) < n) s.link.resize(static_cast<std::size_t>(n));
-  constexpr int arrays = 19;
+  constexpr int arrays = 9 + Scratch::kTerms;
   if (static_cast<index_t>(s.buf.size()) < arrays * n)
     s.buf.resize(static_cast<std::size_t>(arrays * n));
   double* buf = s.buf.data();
   for (int r = 0; r < 9; ++r) s.c[r] = buf + r * n;
-  for (int r = 0; r < 10; ++r) s.t[r] = buf + (9 + r) * n;
+  for (int r = 0; r < Scratch::kTerms; ++r) s.t[r] = buf + (9 + r) * n;
   for (index_t j = 0; j < n; ++j) {
     const index_t t = indices[start + j];
     int k = 0;

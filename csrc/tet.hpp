@@ -163,6 +163,23 @@ __attribute__((always_inline)) inline double corner_min_sine(const double* p0,
   return flat ? 0.0 : (vol6 > 0 ? best : -best);
 }
 
+// The squares' test of min_sine_at_least for a positive tet: vol6 = 6 V, a_k
+// the squared doubled area of the face opposite corner k, e_ij the squared
+// edge between corners i and j, t = g^2 K^2.  False when a face is flat.
+// Bitwise & so that a loop over tets calling it has no branch (polish.cpp).
+inline bool sine_squares_at_least(double vol6, double t, double a0, double a1,
+                                  double a2, double a3, double e23, double e13,
+                                  double e12, double e03, double e02, double e01) {
+  const double v2 = vol6 * vol6;
+  const bool flat = (a0 <= 0.0) | (a1 <= 0.0) | (a2 <= 0.0) | (a3 <= 0.0);
+  return !flat & (v2 * e23 >= t * (a0 * a1)) & (v2 * e13 >= t * (a0 * a2)) &
+         (v2 * e12 >= t * (a0 * a3)) & (v2 * e03 >= t * (a1 * a2)) &
+         (v2 * e02 >= t * (a1 * a3)) & (v2 * e01 >= t * (a2 * a3));
+}
+
+// g^2 K^2 of that test (K = 2 sqrt 2 / 3, the regular tet's sine).
+inline double sine_squares_limit(double g) { return g * g * (8.0 / 9.0); }
+
 // Whether corner_min_sine(p0, p1, p2, p3) >= g, for the guards: for a positive
 // tet and g > 0 by squares, with no square root or division (the polish tests
 // every tet of a star at every accepted trial); the same answer but where the
@@ -172,19 +189,11 @@ inline bool min_sine_at_least(const double* p0, const double* p1, const double* 
                               const double* p3, double g) {
   const double vol6 = corner_volume6(p0, p1, p2, p3);
   if (!(vol6 > 0.0) || !(g > 0.0)) return corner_min_sine(p0, p1, p2, p3) >= g;
-  const double a0 = doubled_area2(p1, p2, p3);
-  const double a1 = doubled_area2(p0, p2, p3);
-  const double a2 = doubled_area2(p0, p1, p3);
-  const double a3 = doubled_area2(p0, p1, p2);
-  if (a0 <= 0.0 || a1 <= 0.0 || a2 <= 0.0 || a3 <= 0.0) return false;  // 0 < g
-  const double v2 = vol6 * vol6;
-  const double t = g * g * (8.0 / 9.0);
-  return v2 * edge_length2(p2, p3) >= t * (a0 * a1) &&
-         v2 * edge_length2(p1, p3) >= t * (a0 * a2) &&
-         v2 * edge_length2(p1, p2) >= t * (a0 * a3) &&
-         v2 * edge_length2(p0, p3) >= t * (a1 * a2) &&
-         v2 * edge_length2(p0, p2) >= t * (a1 * a3) &&
-         v2 * edge_length2(p0, p1) >= t * (a2 * a3);
+  return sine_squares_at_least(
+      vol6, sine_squares_limit(g), doubled_area2(p1, p2, p3), doubled_area2(p0, p2, p3),
+      doubled_area2(p0, p1, p3), doubled_area2(p0, p1, p2), edge_length2(p2, p3),
+      edge_length2(p1, p3), edge_length2(p1, p2), edge_length2(p0, p3),
+      edge_length2(p0, p2), edge_length2(p0, p1));
 }
 
 // 12 (3 V)^(2/3) / sum l^2, signed: negative when inverted.
